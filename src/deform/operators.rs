@@ -1,0 +1,1 @@
+//! Discrete Laplacians, mass matrix and gradient operator (ALGORITHMS.md §1).

@@ -1,0 +1,28 @@
+//! deformd: interactive mesh deformation, as a library and as an HTTP service.
+//!
+//! A client opens a *session* on a template mesh, moves handles, and gets the
+//! deformed mesh back as glTF. The sparse system of the chosen method is built
+//! and factorized once per session; moving handles only changes right-hand sides.
+//!
+//! # Layout
+//!
+//! - [`mesh`]: the triangle mesh ([`mesh::TriMesh`]), its topology, welding of
+//!   split glTF vertices, normals, the built-in templates, and [`mesh::io`]
+//!   (glTF/GLB, OBJ and OFF import; glTF/GLB export of the *same* asset).
+//! - [`deform`]: plain-Rust deformation engine: Laplacian operators, the
+//!   factorize-once sparse Cholesky solver, constraints, and one file per method
+//!   (`laplacian`, `lse`, `arap`). No tokio, no HTTP: embed it directly.
+//! - [`session`]: sessions (template + method + constraints + prepared system),
+//!   the session store with expiry and memory accounting.
+//! - [`api`]: the axum router, request/response types, problem+json errors and
+//!   content negotiation; `app` builds the router for the binary and the tests.
+//! - [`config`]: typed configuration: embedded defaults, a TOML file, `DEFORMD_*`
+//!   environment overrides.
+
+pub mod api;
+pub mod config;
+pub mod deform;
+pub mod mesh;
+pub mod session;
+
+

@@ -1,0 +1,4 @@
+//! asset (in development)
+pub struct Asset;
+pub enum Format {}
+pub enum ExportFormat {}

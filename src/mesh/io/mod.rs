@@ -1,0 +1,14 @@
+//! File formats: glTF 2.0 (GLB and .gltf with embedded buffers), OBJ and OFF
+//! import, and export of the *same* asset with new positions and normals.
+
+pub mod asset;
+pub mod error;
+pub mod gltf_export;
+pub mod gltf_import;
+pub mod obj;
+pub mod off;
+pub mod surface;
+
+pub use asset::{Asset, ExportFormat, Format};
+pub use error::{ExportError, ImportError};
+pub use surface::Surface;

@@ -1,0 +1,1 @@
+//! Built-in templates generated in code: bar, cylinder, sphere, plane, torus.
