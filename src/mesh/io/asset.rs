@@ -1,4 +1,578 @@
-//! asset (in development)
-pub struct Asset;
-pub enum Format {}
-pub enum ExportFormat {}
+//! The source asset: every template, whatever its input format, held as one
+//! glTF document plus the map from each glTF vertex to its welded solver
+//! vertex (DESIGN.md "SourceAsset", API.md "Vertex indices").
+//!
+//! * glTF input (GLB or `.gltf` with embedded buffers) is kept as uploaded
+//!   ([`gltf_import`](super::gltf_import)); its buffers are merged into one.
+//! * Built-in templates ([`Asset::from_mesh`]) and OBJ/OFF files
+//!   ([`Asset::from_surface`]) are converted once into a glTF with one mesh,
+//!   one primitive (POSITION, NORMAL, TEXCOORD_0 when the file had UVs) and a
+//!   default-scene node.
+//!
+//! So there is a single exporter ([`gltf_export`](super::gltf_export)): it
+//! writes the *same* document back with new POSITION and NORMAL data.
+//!
+//! The solver mesh ([`Asset::mesh`]) is in world space (node transforms
+//! applied), f64, with one vertex per distinct position in order of first
+//! appearance over (meshes, node instances of each mesh, primitives,
+//! vertices). Triangles that collapse when welded (a repeated index) are
+//! dropped from the solver mesh only; the glTF keeps them.
+
+use std::collections::HashMap;
+
+use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
+use serde_json::Value;
+
+use super::error::{ExportError, ImportError};
+use super::gltf_export;
+use super::gltf_import;
+use super::surface::Surface;
+use crate::mesh::normals::vertex_normals;
+use crate::mesh::weld::weld;
+use crate::mesh::TriMesh;
+
+/// An input file format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Format {
+    /// Binary glTF (`model/gltf-binary`).
+    Glb,
+    /// glTF JSON with embedded (data URI) buffers (`model/gltf+json`).
+    Gltf,
+    /// Wavefront OBJ (`model/obj`).
+    Obj,
+    /// Object File Format (`model/off`).
+    Off,
+}
+
+impl Format {
+    /// The format of an upload, from its Content-Type when that names a mesh
+    /// format (`model/gltf-binary`, `model/gltf+json`, `model/obj`,
+    /// `model/off`; parameters such as `; charset=utf-8` are ignored).
+    /// For `text/plain`, `application/octet-stream`, `application/json` or no
+    /// Content-Type the bytes are sniffed: the GLB magic `glTF`, a leading `{`
+    /// (glTF JSON), an `OFF` header line, else OBJ when the text has `v` and
+    /// `f` lines. Anything else is [`ImportError::UnknownFormat`].
+    pub fn detect(content_type: Option<&str>, bytes: &[u8]) -> Result<Format, ImportError> {
+        let essence = content_type
+            .map(|c| {
+                c.split(';')
+                    .next()
+                    .unwrap_or("")
+                    .trim()
+                    .to_ascii_lowercase()
+            })
+            .unwrap_or_default();
+        match essence.as_str() {
+            "model/gltf-binary" => Ok(Format::Glb),
+            "model/gltf+json" => Ok(Format::Gltf),
+            "model/obj" => Ok(Format::Obj),
+            "model/off" => Ok(Format::Off),
+            "" | "text/plain" | "application/octet-stream" | "application/json" => sniff(bytes),
+            _ => Err(ImportError::UnknownFormat),
+        }
+    }
+
+    /// The IANA media type of the format.
+    pub fn media_type(self) -> &'static str {
+        match self {
+            Format::Glb => "model/gltf-binary",
+            Format::Gltf => "model/gltf+json",
+            Format::Obj => "model/obj",
+            Format::Off => "model/off",
+        }
+    }
+}
+
+/// Guess the format from the first bytes of a file.
+fn sniff(bytes: &[u8]) -> Result<Format, ImportError> {
+    if bytes.starts_with(b"glTF") {
+        return Ok(Format::Glb);
+    }
+    let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    let start = text.iter().position(|b| !b.is_ascii_whitespace());
+    let Some(start) = start else {
+        return Err(ImportError::UnknownFormat);
+    };
+    if text[start] == b'{' {
+        return Ok(Format::Gltf);
+    }
+    // OFF: the first non-comment line is the header keyword (OFF, COFF, NOFF,
+    // CNOFF, STOFF, 4OFF, nOFF, ...), possibly followed by the counts.
+    let mut lines = text
+        .split(|&b| b == b'\n')
+        .map(|l| l.trim_ascii())
+        .filter(|l| !l.is_empty());
+    let first_code = lines.clone().find(|l| !l.starts_with(b"#"));
+    if let Some(line) = first_code {
+        let word = line
+            .split(|b| b.is_ascii_whitespace())
+            .next()
+            .unwrap_or(b"");
+        if word.ends_with(b"OFF") && word.len() <= 6 && word.iter().all(u8::is_ascii_alphanumeric) {
+            return Ok(Format::Off);
+        }
+    }
+    let is_kw = |l: &[u8], kw: u8| {
+        l.first() == Some(&kw) && l.get(1).is_some_and(|b| b.is_ascii_whitespace())
+    };
+    let (mut has_v, mut has_f) = (false, false);
+    for l in lines.by_ref() {
+        has_v |= is_kw(l, b'v');
+        has_f |= is_kw(l, b'f');
+        if has_v && has_f {
+            return Ok(Format::Obj);
+        }
+    }
+    Err(ImportError::UnknownFormat)
+}
+
+/// glTF vertices of a converted surface: #G file position index, optional
+/// #G UVs, #T triangles over glTF vertices.
+type GlVertices = (Vec<u32>, Option<Vec<[f32; 2]>>, Vec<[u32; 3]>);
+
+/// An output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ExportFormat {
+    /// Binary glTF: one BIN chunk buffer.
+    Glb,
+    /// glTF JSON, buffer embedded as a base64 data URI.
+    Gltf,
+}
+
+impl ExportFormat {
+    /// The IANA media type of the format.
+    pub fn media_type(self) -> &'static str {
+        match self {
+            ExportFormat::Glb => "model/gltf-binary",
+            ExportFormat::Gltf => "model/gltf+json",
+        }
+    }
+}
+
+/// A glTF document as kept by an [`Asset`]: the JSON tree (edited as a
+/// `serde_json::Value`, so unknown extensions and extras survive) and its
+/// single binary buffer (buffer 0).
+#[derive(Debug, Clone)]
+pub(crate) struct Document {
+    pub json: Value,
+    pub bin: Vec<u8>,
+}
+
+/// One primitive of one node instance of a mesh, as seen by the solver.
+#[derive(Debug, Clone)]
+pub(crate) struct PrimInstance {
+    /// Node that instantiates the mesh.
+    pub node: usize,
+    /// Mesh index in the document.
+    pub mesh: usize,
+    /// Primitive index in the mesh.
+    pub primitive: usize,
+    /// 0 for the first node instance of `mesh` (in scene traversal order),
+    /// 1, 2, ... for further instances.
+    pub instance: usize,
+    /// Node world matrix (local -> world).
+    pub world: Matrix4<f64>,
+    /// Inverse of `world` (world -> local).
+    pub world_inv: Matrix4<f64>,
+    /// `world` is exactly the identity (no arithmetic on export).
+    pub identity: bool,
+    /// #G glTF vertex of this primitive -> welded solver vertex.
+    pub to_welded: Vec<u32>,
+}
+
+impl PrimInstance {
+    /// World -> local for a point.
+    pub fn to_local_point(&self, p: &[f64; 3]) -> [f64; 3] {
+        if self.identity {
+            return *p;
+        }
+        let v = self.world_inv * Vector4::new(p[0], p[1], p[2], 1.0);
+        [v[0], v[1], v[2]]
+    }
+
+    /// World -> local for a normal: the transpose of the linear part of the
+    /// world matrix (normals map local -> world by the inverse transpose),
+    /// renormalised. A zero or non-finite result falls back to +Z.
+    pub fn to_local_normal(&self, n: &[f64; 3]) -> [f64; 3] {
+        let v = if self.identity {
+            Vector3::new(n[0], n[1], n[2])
+        } else {
+            let lin: Matrix3<f64> = self.world.fixed_view::<3, 3>(0, 0).into_owned();
+            lin.transpose() * Vector3::new(n[0], n[1], n[2])
+        };
+        let len = v.norm();
+        if len > 0.0 && len.is_finite() {
+            [v[0] / len, v[1] / len, v[2] / len]
+        } else {
+            [0.0, 0.0, 1.0]
+        }
+    }
+}
+
+/// A template's source asset: glTF document, vertex map and welded solver
+/// mesh. Immutable once built; shared across threads.
+#[derive(Debug, Clone)]
+pub struct Asset {
+    doc: Document,
+    prims: Vec<PrimInstance>,
+    mesh: TriMesh,
+    degenerate: usize,
+}
+
+impl Asset {
+    /// Import an uploaded file. `max_vertices` bounds the *welded* vertex
+    /// count ([`ImportError::TooManyVertices`]).
+    pub fn import(bytes: &[u8], format: Format, max_vertices: usize) -> Result<Asset, ImportError> {
+        let asset = match format {
+            Format::Glb => Self::from_gltf(gltf_import::read_glb(bytes)?)?,
+            Format::Gltf => Self::from_gltf(gltf_import::read_gltf(bytes)?)?,
+            Format::Obj => Self::from_surface(super::obj::read_obj(bytes)?)?,
+            Format::Off => Self::from_surface(super::off::read_off(bytes)?)?,
+        };
+        if asset.mesh.vertex_count() > max_vertices {
+            return Err(ImportError::TooManyVertices {
+                count: asset.mesh.vertex_count(),
+                limit: max_vertices,
+            });
+        }
+        Ok(asset)
+    }
+
+    /// Wrap an already-welded mesh (a built-in template): glTF vertex *i* is
+    /// solver vertex *i*; positions are stored as f32, normals computed.
+    pub fn from_mesh(mesh: TriMesh) -> Asset {
+        let positions: Vec<[f32; 3]> = mesh.positions.iter().map(|p| p.map(|c| c as f32)).collect();
+        let normals = gltf_export::normals_f32(&vertex_normals(&mesh.positions, &mesh.triangles));
+        let doc = gltf_export::single_primitive(&positions, &normals, None, &mesh.triangles);
+        let prims = vec![identity_instance((0..mesh.vertex_count() as u32).collect())];
+        let degenerate = count_zero_area(&mesh);
+        Asset {
+            doc,
+            prims,
+            mesh,
+            degenerate,
+        }
+    }
+
+    /// Convert a polygon file (OBJ, OFF) into an asset. Solver vertices are
+    /// the file's distinct positions in file order (so a file without
+    /// duplicate positions keeps its indices). When the file has UVs on every
+    /// corner, glTF vertices are the distinct (position, uv) pairs in order of
+    /// first use and carry TEXCOORD_0; otherwise glTF vertex *i* is file
+    /// position *i*.
+    pub fn from_surface(s: Surface) -> Result<Asset, ImportError> {
+        if s.triangles.is_empty() {
+            return Err(ImportError::NoTriangles);
+        }
+        let checked = TriMesh::new(s.positions, s.triangles)?;
+        let (file_positions, file_triangles) = (checked.positions, checked.triangles);
+        let welded = weld(&file_positions);
+
+        let uv = match &s.triangle_texcoords {
+            Some(tt) if tt.len() == file_triangles.len() && !s.texcoords.is_empty() => {
+                if let Some(bad) = tt
+                    .iter()
+                    .flatten()
+                    .find(|&&i| i as usize >= s.texcoords.len())
+                {
+                    return Err(ImportError::Syntax {
+                        format: "surface",
+                        line: 0,
+                        message: format!(
+                            "texture coordinate {bad} out of range ({} given)",
+                            s.texcoords.len()
+                        ),
+                    });
+                }
+                Some(tt)
+            }
+            _ => None,
+        };
+
+        // glTF vertices: (position, uv) pairs when there are UVs.
+        let (gl_pos_index, gl_uv, gl_triangles): GlVertices = match uv {
+            None => (
+                (0..file_positions.len() as u32).collect(),
+                None,
+                file_triangles.clone(),
+            ),
+            Some(tt) => {
+                let mut pair: HashMap<(u32, u32), u32> = HashMap::new();
+                let (mut pos_index, mut uvs) = (Vec::new(), Vec::new());
+                let tris = file_triangles
+                    .iter()
+                    .zip(tt.iter())
+                    .map(|(t, u)| {
+                        std::array::from_fn(|k| {
+                            *pair.entry((t[k], u[k])).or_insert_with(|| {
+                                pos_index.push(t[k]);
+                                uvs.push(s.texcoords[u[k] as usize]);
+                                (pos_index.len() - 1) as u32
+                            })
+                        })
+                    })
+                    .collect();
+                (pos_index, Some(uvs), tris)
+            }
+        };
+        if gl_pos_index.len() > u32::MAX as usize {
+            return Err(ImportError::TooManyVertices {
+                count: gl_pos_index.len(),
+                limit: u32::MAX as usize,
+            });
+        }
+
+        let to_welded: Vec<u32> = gl_pos_index
+            .iter()
+            .map(|&p| welded.original_to_welded[p as usize])
+            .collect();
+        let welded_triangles = welded.remap(&file_triangles);
+        let (mesh, dropped) = solver_mesh(welded.positions, welded_triangles)?;
+
+        let gl_positions: Vec<[f32; 3]> = gl_pos_index
+            .iter()
+            .map(|&p| file_positions[p as usize].map(|c| c as f32))
+            .collect();
+        let welded_normals = vertex_normals(&mesh.positions, &mesh.triangles);
+        let gl_normals: Vec<[f64; 3]> = to_welded
+            .iter()
+            .map(|&w| welded_normals[w as usize])
+            .collect();
+        let doc = gltf_export::single_primitive(
+            &gl_positions,
+            &gltf_export::normals_f32(&gl_normals),
+            gl_uv.as_deref(),
+            &gl_triangles,
+        );
+        let degenerate = dropped + count_zero_area(&mesh);
+        Ok(Asset {
+            doc,
+            prims: vec![identity_instance(to_welded)],
+            mesh,
+            degenerate,
+        })
+    }
+
+    /// Build from an imported glTF: weld world-space positions over every
+    /// primitive instance, in order.
+    fn from_gltf(g: gltf_import::Imported) -> Result<Asset, ImportError> {
+        let gltf_import::Imported { doc, prims } = g;
+        let mut world_positions = Vec::new();
+        for p in &prims {
+            for l in &p.local_positions {
+                let w = if p.instance.identity {
+                    l.map(f64::from)
+                } else {
+                    let v = p.instance.world
+                        * Vector4::new(f64::from(l[0]), f64::from(l[1]), f64::from(l[2]), 1.0);
+                    [v[0], v[1], v[2]]
+                };
+                world_positions.push(w);
+            }
+        }
+        let welded = weld(&world_positions);
+        let mut instances = Vec::with_capacity(prims.len());
+        let mut triangles = Vec::new();
+        let mut base = 0usize;
+        for p in prims {
+            let n = p.local_positions.len();
+            let map = welded.original_to_welded[base..base + n].to_vec();
+            triangles.extend(p.triangles.iter().map(|t| t.map(|v| map[v as usize])));
+            let mut inst = p.instance;
+            inst.to_welded = map;
+            instances.push(inst);
+            base += n;
+        }
+        let (mesh, dropped) = solver_mesh(welded.positions, triangles)?;
+        let degenerate = dropped + count_zero_area(&mesh);
+        Ok(Asset {
+            doc,
+            prims: instances,
+            mesh,
+            degenerate,
+        })
+    }
+
+    /// The welded solver mesh: world space, f64, #W vertices.
+    pub fn mesh(&self) -> &TriMesh {
+        &self.mesh
+    }
+
+    /// Number of degenerate faces: triangles that collapsed when welded
+    /// (dropped from the solver mesh) plus kept triangles of exactly zero
+    /// area.
+    pub fn degenerate_faces(&self) -> usize {
+        self.degenerate
+    }
+
+    /// Number of glTF primitive instances (node × primitive) in the asset.
+    pub fn primitive_count(&self) -> usize {
+        self.prims.len()
+    }
+
+    /// Write the asset with new solver positions (#W by 3, world space, one
+    /// per welded vertex) and recomputed normals.
+    pub fn export(
+        &self,
+        positions: &[[f64; 3]],
+        format: ExportFormat,
+    ) -> Result<Vec<u8>, ExportError> {
+        if positions.len() != self.mesh.vertex_count() {
+            return Err(ExportError::WrongLength {
+                expected: self.mesh.vertex_count(),
+                got: positions.len(),
+            });
+        }
+        let normals = vertex_normals(positions, &self.mesh.triangles);
+        gltf_export::write(&self.doc, &self.prims, positions, &normals, format)
+    }
+
+    /// Write the asset at rest (the solver positions of the import).
+    pub fn export_rest(&self, format: ExportFormat) -> Result<Vec<u8>, ExportError> {
+        self.export(&self.mesh.positions, format)
+    }
+}
+
+/// A primitive instance with the identity transform (node 0, mesh 0,
+/// primitive 0), as built by [`gltf_export::single_primitive`].
+fn identity_instance(to_welded: Vec<u32>) -> PrimInstance {
+    PrimInstance {
+        node: 0,
+        mesh: 0,
+        primitive: 0,
+        instance: 0,
+        world: Matrix4::identity(),
+        world_inv: Matrix4::identity(),
+        identity: true,
+        to_welded,
+    }
+}
+
+/// Drop triangles with a repeated (welded) index; returns the validated mesh
+/// and the number dropped. No triangle left is [`ImportError::NoTriangles`].
+fn solver_mesh(
+    positions: Vec<[f64; 3]>,
+    triangles: Vec<[u32; 3]>,
+) -> Result<(TriMesh, usize), ImportError> {
+    let total = triangles.len();
+    let kept: Vec<[u32; 3]> = triangles
+        .into_iter()
+        .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+        .collect();
+    let dropped = total - kept.len();
+    if kept.is_empty() {
+        return Err(ImportError::NoTriangles);
+    }
+    Ok((TriMesh::new(positions, kept)?, dropped))
+}
+
+/// Triangles whose cross product is exactly zero.
+fn count_zero_area(mesh: &TriMesh) -> usize {
+    mesh.triangles
+        .iter()
+        .filter(|t| {
+            let p = t.map(|v| Vector3::from(mesh.positions[v as usize]));
+            (p[1] - p[0]).cross(&(p[2] - p[0])) == Vector3::zeros()
+        })
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detect_by_content_type() {
+        assert_eq!(
+            Format::detect(Some("model/gltf-binary"), b"").unwrap(),
+            Format::Glb
+        );
+        assert_eq!(
+            Format::detect(Some("Model/GLTF+JSON; charset=utf-8"), b"").unwrap(),
+            Format::Gltf
+        );
+        assert_eq!(Format::detect(Some("model/obj"), b"").unwrap(), Format::Obj);
+        assert_eq!(Format::detect(Some("model/off"), b"").unwrap(), Format::Off);
+        assert_eq!(
+            Format::detect(Some("image/png"), b"glTF"),
+            Err(ImportError::UnknownFormat)
+        );
+    }
+
+    #[test]
+    fn detect_by_sniffing() {
+        let s = |b: &[u8]| Format::detect(Some("text/plain"), b);
+        assert_eq!(s(b"glTF\x02\0\0\0").unwrap(), Format::Glb);
+        assert_eq!(s(b"\xEF\xBB\xBF  {\"asset\":{}}").unwrap(), Format::Gltf);
+        assert_eq!(s(b"# c\nOFF\n3 1 0\n").unwrap(), Format::Off);
+        assert_eq!(s(b"COFF 3 1 0\n").unwrap(), Format::Off);
+        assert_eq!(
+            Format::detect(None, b"# obj\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap(),
+            Format::Obj
+        );
+        assert_eq!(
+            Format::detect(Some("application/octet-stream"), b"vt 0 0\nhello\n"),
+            Err(ImportError::UnknownFormat)
+        );
+        assert_eq!(s(b"   \n"), Err(ImportError::UnknownFormat));
+        assert_eq!(s(b""), Err(ImportError::UnknownFormat));
+    }
+
+    fn tetra() -> TriMesh {
+        TriMesh::new(
+            vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ],
+            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn from_mesh_exports_a_readable_glb() {
+        let asset = Asset::from_mesh(tetra());
+        assert_eq!(asset.mesh().vertex_count(), 4);
+        let moved: Vec<[f64; 3]> = asset
+            .mesh()
+            .positions
+            .iter()
+            .map(|p| [p[0] * 2.0, p[1] - 1.0, p[2] + 0.5])
+            .collect();
+        let glb = asset.export(&moved, ExportFormat::Glb).unwrap();
+        let g = gltf::Gltf::from_slice(&glb).unwrap();
+        let blob = g.blob.clone().unwrap();
+        let prim = g.meshes().next().unwrap().primitives().next().unwrap();
+        let r = prim.reader(|_| Some(&blob[..]));
+        let pos: Vec<[f32; 3]> = r.read_positions().unwrap().collect();
+        let want: Vec<[f32; 3]> = moved.iter().map(|p| p.map(|c| c as f32)).collect();
+        assert_eq!(pos, want);
+        let bb = prim.bounding_box();
+        assert_eq!((bb.min, bb.max), ([0.0, -1.0, 0.5], [2.0, 0.0, 1.5]));
+        let idx: Vec<u32> = r.read_indices().unwrap().into_u32().collect();
+        assert_eq!(idx, vec![0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3]);
+        for n in r.read_normals().unwrap() {
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            assert!((len - 1.0).abs() < 1e-6);
+        }
+        assert_eq!(
+            asset.export(&moved[..3], ExportFormat::Glb),
+            Err(ExportError::WrongLength {
+                expected: 4,
+                got: 3
+            })
+        );
+    }
+
+    #[test]
+    fn gltf_export_embeds_the_buffer() {
+        let asset = Asset::from_mesh(tetra());
+        let text = asset.export_rest(ExportFormat::Gltf).unwrap();
+        let v: Value = serde_json::from_slice(&text).unwrap();
+        let uri = v["buffers"][0]["uri"].as_str().unwrap();
+        assert!(uri.starts_with("data:application/octet-stream;base64,"));
+        assert!(gltf::Gltf::from_slice(&text).is_ok());
+    }
+}
