@@ -1,0 +1,1130 @@
+# deformd HTTP API v1: the wire contract (../shared/API.md), as OpenAPI 3.1.
+#
+# Hand-written. tests/openapi.rs reads this file with a small parser, so it keeps
+# to a plain subset of YAML: block mappings and sequences, one scalar per line,
+# flow collections only as one-line JSON, block scalars only with `|`, comments
+# only on their own line. Keep it so (or the test fails and says where).
+openapi: 3.1.0
+info:
+  title: deformd
+  version: 0.1.0
+  summary: Interactive mesh deformation over HTTP
+  description: |
+    A client opens a session on a template mesh, moves handles, and gets the
+    deformed mesh back as glTF. The sparse system of the session's method is
+    factorized once; moving handles only changes right-hand sides.
+
+    Vertex indices in requests are solver indices: one vertex per distinct
+    position, in order of first appearance in the file (glTF: meshes, then
+    primitives, then vertices, in document order).
+
+    Every failure is `application/problem+json` (RFC 9457). A request that fails
+    changes nothing. Authentication is optional: when the server is started with
+    `DEFORMD_AUTH_TOKENS`, every `/v1` request needs `Authorization: Bearer TOKEN`.
+  license:
+    name: MIT OR Apache-2.0
+    identifier: MIT OR Apache-2.0
+servers:
+  - url: http://127.0.0.1:8080
+    description: the default bind address
+tags:
+  - name: operations
+    description: health, readiness and metrics
+  - name: templates
+    description: meshes that sessions are opened on
+  - name: sessions
+    description: a template, a method, handles and the current deformed mesh
+security:
+  - {}
+  - bearer: []
+paths:
+  /health:
+    get:
+      operationId: getHealth
+      tags: ["operations"]
+      summary: Liveness
+      security: []
+      responses:
+        "200":
+          description: The process is alive.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Health"
+  /ready:
+    get:
+      operationId: getReady
+      tags: ["operations"]
+      summary: Readiness
+      description: 200 while serving; 503 while starting or draining (after SIGTERM).
+      security: []
+      responses:
+        "200":
+          description: Serving.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/Health"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
+  /metrics:
+    get:
+      operationId: getMetrics
+      tags: ["operations"]
+      summary: Prometheus metrics
+      description: Requests, latency histograms, sessions, factorizations and their bytes, in the Prometheus text format.
+      security: []
+      responses:
+        "200":
+          description: Prometheus text exposition format.
+          content:
+            text/plain:
+              schema:
+                type: string
+  /v1/templates:
+    get:
+      operationId: listTemplates
+      tags: ["templates"]
+      summary: List templates
+      description: The built-in templates (always present) and the uploaded ones.
+      responses:
+        "200":
+          description: Every template.
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/TemplateList"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+    post:
+      operationId: uploadTemplate
+      tags: ["templates"]
+      summary: Upload a template
+      description: |
+        The body is the raw mesh file. GLB, .gltf with embedded (data URI)
+        buffers, Wavefront OBJ and OFF are read; `text/plain` and
+        `application/octet-stream` are sniffed. Triangles only (polygons are
+        fan-triangulated); the vertex count is capped by `max_template_vertices`.
+      parameters:
+        - $ref: "#/components/parameters/TemplateName"
+      requestBody:
+        required: true
+        content:
+          model/gltf-binary:
+            schema:
+              $ref: "#/components/schemas/BinaryMesh"
+          model/gltf+json:
+            schema:
+              $ref: "#/components/schemas/GltfDocument"
+            examples:
+              tetrahedron:
+                summary: a tetrahedron with its buffer embedded as a data URI
+                value: {"asset":{"version":"2.0"},"scene":0,"scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],"meshes":[{"primitives":[{"attributes":{"POSITION":0},"indices":1}]}],"buffers":[{"byteLength":72,"uri":"data:application/octet-stream;base64,AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAAAAAAAAAIA/AAACAAEAAAABAAMAAAADAAIAAQACAAMA"}],"bufferViews":[{"buffer":0,"byteOffset":0,"byteLength":48,"target":34962},{"buffer":0,"byteOffset":48,"byteLength":24,"target":34963}],"accessors":[{"bufferView":0,"componentType":5126,"count":4,"type":"VEC3","min":[0,0,0],"max":[1,1,1]},{"bufferView":1,"componentType":5123,"count":12,"type":"SCALAR"}]}
+          model/obj:
+            schema:
+              $ref: "#/components/schemas/TextMesh"
+            examples:
+              tetrahedron:
+                summary: a tetrahedron (OBJ indices start at 1)
+                value: "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+          model/off:
+            schema:
+              $ref: "#/components/schemas/TextMesh"
+            examples:
+              tetrahedron:
+                summary: the same tetrahedron as OFF
+                value: "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"
+      responses:
+        "201":
+          description: Stored. `Location` names the new template.
+          headers:
+            Location:
+              $ref: "#/components/headers/Location"
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/TemplateSummary"
+          links:
+            GetTemplate:
+              operationId: getTemplate
+              parameters:
+                id: $response.body#/id
+            DeleteTemplate:
+              operationId: deleteTemplate
+              parameters:
+                id: $response.body#/id
+            CreateSession:
+              operationId: createSession
+              requestBody:
+                template: $response.body#/id
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "409":
+          $ref: "#/components/responses/Conflict"
+        "413":
+          $ref: "#/components/responses/PayloadTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/UnprocessableContent"
+        "429":
+          $ref: "#/components/responses/TooManyRequests"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
+  /v1/templates/{id}:
+    parameters:
+      - $ref: "#/components/parameters/TemplateId"
+    get:
+      operationId: getTemplate
+      tags: ["templates"]
+      summary: The template at rest
+      description: Negotiated by `Accept` or `?format=`; see the Mesh response.
+      parameters:
+        - $ref: "#/components/parameters/Format"
+      responses:
+        "200":
+          $ref: "#/components/responses/TemplateMesh"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "406":
+          $ref: "#/components/responses/NotAcceptable"
+    delete:
+      operationId: deleteTemplate
+      tags: ["templates"]
+      summary: Delete an uploaded template
+      responses:
+        "204":
+          description: Deleted.
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "403":
+          $ref: "#/components/responses/Forbidden"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "409":
+          $ref: "#/components/responses/Conflict"
+  /v1/sessions:
+    post:
+      operationId: createSession
+      tags: ["sessions"]
+      summary: Open a session on a template
+      description: Builds the method's operators and factorizes the system once.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: "#/components/schemas/SessionCreate"
+            examples:
+              minimal:
+                summary: ARAP with the defaults
+                value: {"template": "bar"}
+              arap:
+                summary: ARAP, 10 iterations, a few anchors
+                value: {"template": "bar", "method": "arap", "weights": "cotangent", "iterations": 10, "tolerance": 0.0001, "anchors": {"vertices": [0, 1, 2, 3]}}
+              laplacian:
+                summary: uniform-weight Laplacian editing
+                value: {"template": "bar", "method": "laplacian", "weights": "uniform"}
+              lse_roi:
+                summary: Laplacian surface editing inside a region of interest
+                value: {"template": "bar", "method": "lse", "roi": {"sphere": {"center": [0, 0, 0], "radius": 1000}}, "anchors": {"vertices": [0]}}
+      responses:
+        "201":
+          description: Opened. `Location` names the new session.
+          headers:
+            Location:
+              $ref: "#/components/headers/Location"
+            ETag:
+              $ref: "#/components/headers/ETag"
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/SessionSummary"
+          links:
+            GetSession:
+              operationId: getSession
+              parameters:
+                id: $response.body#/id
+            GetSessionMesh:
+              operationId: getSessionMesh
+              parameters:
+                id: $response.body#/id
+            PutHandles:
+              operationId: putHandles
+              parameters:
+                id: $response.body#/id
+            DeleteSession:
+              operationId: deleteSession
+              parameters:
+                id: $response.body#/id
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "413":
+          $ref: "#/components/responses/PayloadTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/UnprocessableContent"
+        "429":
+          $ref: "#/components/responses/TooManyRequests"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
+  /v1/sessions/{id}:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      operationId: getSession
+      tags: ["sessions"]
+      summary: The session's summary
+      responses:
+        "200":
+          description: The session.
+          headers:
+            ETag:
+              $ref: "#/components/headers/ETag"
+          content:
+            application/json:
+              schema:
+                $ref: "#/components/schemas/SessionSummary"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+    delete:
+      operationId: deleteSession
+      tags: ["sessions"]
+      summary: Close a session
+      responses:
+        "204":
+          description: Closed; its factorization is freed.
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+  /v1/sessions/{id}/mesh:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    get:
+      operationId: getSessionMesh
+      tags: ["sessions"]
+      summary: The current deformed mesh
+      parameters:
+        - $ref: "#/components/parameters/Format"
+      responses:
+        "200":
+          $ref: "#/components/responses/Mesh"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "406":
+          $ref: "#/components/responses/NotAcceptable"
+  /v1/sessions/{id}/handles:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    put:
+      operationId: putHandles
+      tags: ["sessions"]
+      summary: Set the handles and deform
+      description: |
+        Replaces the whole handle set and answers the deformed mesh. When the
+        set of constrained vertices and the weights are unchanged, only the
+        right-hand sides are rebuilt (`refactorized: false`); otherwise the
+        system is refactorized (`factorize;dur=` in Server-Timing).
+      parameters:
+        - $ref: "#/components/parameters/Format"
+        - $ref: "#/components/parameters/IfMatch"
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: "#/components/schemas/HandlesUpdate"
+            examples:
+              translate:
+                summary: move three vertices by a translation (hard constraints)
+                value: {"handles": [{"name": "tip", "vertices": [10, 11, 12], "translation": [0, 0, 0.25]}]}
+              transform:
+                summary: a column-major 4x4 transform (90 degrees about z) applied to a box of vertices
+                value: {"handles": [{"box": {"min": [-1000, -1000, -1000], "max": [1000, 1000, 1000]}, "transform": [0, 1, 0, 0, -1, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}]}
+              positions:
+                summary: absolute positions, one per selected vertex, as soft constraints
+                value: {"handles": [{"vertices": [5, 6], "positions": [[0, 0, 1], [0, 0, 2]]}], "weight": 100}
+              sphere:
+                summary: every vertex near the origin stays put, as a named handle
+                value: {"handles": [{"name": "hold", "sphere": {"center": [0, 0, 0], "radius": 1000}, "translation": [0, 0, 0]}], "weight": null}
+              clear:
+                summary: no handles (the rest shape, up to the anchors)
+                value: {"handles": []}
+      responses:
+        "200":
+          $ref: "#/components/responses/Mesh"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "406":
+          $ref: "#/components/responses/NotAcceptable"
+        "409":
+          $ref: "#/components/responses/Conflict"
+        "412":
+          $ref: "#/components/responses/PreconditionFailed"
+        "413":
+          $ref: "#/components/responses/PayloadTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/UnprocessableContent"
+        "429":
+          $ref: "#/components/responses/TooManyRequests"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
+  /v1/sessions/{id}/align:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    post:
+      operationId: alignSession
+      tags: ["sessions"]
+      summary: Similarity alignment of the mesh to sketch correspondences
+      description: |
+        Needs `correspondences` (at least 4 pairs). Not implemented yet in this
+        release: the server answers 501 (problem+json) after checking the
+        session; the body is the contract's.
+      parameters:
+        - $ref: "#/components/parameters/Format"
+        - $ref: "#/components/parameters/IfMatch"
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: "#/components/schemas/SketchUpdate"
+            examples:
+              four_pairs:
+                summary: four correspondences on one stroke drawn on the xz plane
+                value: {"view": {"type": "plane", "plane": "xz"}, "strokes": [{"points": [[0, 0], [1, 0], [1, 1], [0, 1]], "closed": true}], "correspondences": [{"stroke": 0, "point": [0, 0], "vertex": 0}, {"stroke": 0, "point": [1, 0], "vertex": 1}, {"stroke": 0, "point": [1, 1], "vertex": 2}, {"stroke": 0, "point": [0, 1], "vertex": 3}]}
+      responses:
+        "200":
+          $ref: "#/components/responses/Mesh"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "406":
+          $ref: "#/components/responses/NotAcceptable"
+        "412":
+          $ref: "#/components/responses/PreconditionFailed"
+        "413":
+          $ref: "#/components/responses/PayloadTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/UnprocessableContent"
+        "429":
+          $ref: "#/components/responses/TooManyRequests"
+        "501":
+          $ref: "#/components/responses/NotImplemented"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
+  /v1/sessions/{id}/strokes:
+    parameters:
+      - $ref: "#/components/parameters/SessionId"
+    post:
+      operationId: addStrokes
+      tags: ["sessions"]
+      summary: Fit the mesh to sketch strokes
+      description: |
+        Aligns (unless `align` is false) and fits the mesh to the strokes. Not
+        implemented yet in this release: the server answers 501 (problem+json)
+        after checking the session; the body is the contract's.
+      parameters:
+        - $ref: "#/components/parameters/Format"
+        - $ref: "#/components/parameters/IfMatch"
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: "#/components/schemas/SketchUpdate"
+            examples:
+              outline:
+                summary: one open stroke on the xy plane, silhouette matched automatically
+                value: {"view": {"type": "plane", "plane": "xy"}, "strokes": [{"points": [[0, 0], [0.5, 1], [1, 2]], "closed": false}], "smoothing": {"lambda": 0.5, "iterations": 2}, "align": false, "fit": "gradient", "alpha": 0.2, "beta": 1.0, "auto_correspond": true}
+              camera:
+                summary: a stroke seen by an orthographic camera
+                value: {"view": {"type": "orthographic", "eye": [0, -5, 0], "target": [0, 0, 0], "up": [0, 0, 1]}, "strokes": [{"points": [[0, 0], [1, 1]]}], "fit": "arap"}
+      responses:
+        "200":
+          $ref: "#/components/responses/Mesh"
+        "400":
+          $ref: "#/components/responses/BadRequest"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "404":
+          $ref: "#/components/responses/NotFound"
+        "406":
+          $ref: "#/components/responses/NotAcceptable"
+        "412":
+          $ref: "#/components/responses/PreconditionFailed"
+        "413":
+          $ref: "#/components/responses/PayloadTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          $ref: "#/components/responses/UnprocessableContent"
+        "429":
+          $ref: "#/components/responses/TooManyRequests"
+        "501":
+          $ref: "#/components/responses/NotImplemented"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+      description: Only when the server is started with `DEFORMD_AUTH_TOKENS` (comma-separated); otherwise no authentication.
+  parameters:
+    TemplateId:
+      name: id
+      in: path
+      required: true
+      description: A built-in name (`bar`, `cylinder`, `sphere`, `plane`, `torus`) or the id of an uploaded template.
+      schema:
+        type: string
+        minLength: 1
+      examples:
+        builtin:
+          value: bar
+    SessionId:
+      name: id
+      in: path
+      required: true
+      description: The session id, 128 random bits.
+      schema:
+        type: string
+        minLength: 1
+    TemplateName:
+      name: name
+      in: query
+      required: false
+      description: A display name for the uploaded template.
+      schema:
+        type: string
+      examples:
+        tetrahedron:
+          value: tetrahedron
+    Format:
+      name: format
+      in: query
+      required: false
+      description: Overrides `Accept`; `glb` is `model/gltf-binary`, `gltf` is `model/gltf+json`, `json` is `application/json`.
+      schema:
+        type: string
+        enum: ["glb", "gltf", "json"]
+    IfMatch:
+      name: If-Match
+      in: header
+      required: false
+      description: 'The revision the client last saw, as an entity tag: `"3"`. Stale: 412 and nothing changes.'
+      schema:
+        type: string
+      examples:
+        revision:
+          value: '"0"'
+  headers:
+    ETag:
+      description: The session's revision as a strong entity tag, `"<revision>"`.
+      schema:
+        type: string
+    Location:
+      description: The path of the created resource.
+      schema:
+        type: string
+    ServerTiming:
+      description: '`solve;dur=MS`, `encode;dur=MS`, and `factorize;dur=MS` when the request refactorized.'
+      schema:
+        type: string
+    RetryAfter:
+      description: Seconds after which a retry may succeed.
+      schema:
+        type: integer
+        minimum: 0
+  responses:
+    Mesh:
+      description: |
+        The session's mesh, negotiated by `Accept` (or `?format=`). GLB is the
+        default (no `Accept`, `*/*`, `model/*`). For an uploaded glTF it is the
+        same asset with new POSITION (min/max correct) and recomputed NORMAL.
+      headers:
+        ETag:
+          $ref: "#/components/headers/ETag"
+        Server-Timing:
+          $ref: "#/components/headers/ServerTiming"
+      content:
+        model/gltf-binary:
+          schema:
+            $ref: "#/components/schemas/BinaryMesh"
+        model/gltf+json:
+          schema:
+            $ref: "#/components/schemas/GltfDocument"
+        application/json:
+          schema:
+            $ref: "#/components/schemas/MeshJson"
+    TemplateMesh:
+      description: The template at rest, negotiated like a session's mesh.
+      content:
+        model/gltf-binary:
+          schema:
+            $ref: "#/components/schemas/BinaryMesh"
+        model/gltf+json:
+          schema:
+            $ref: "#/components/schemas/GltfDocument"
+        application/json:
+          schema:
+            $ref: "#/components/schemas/TemplateMeshJson"
+    BadRequest:
+      description: Malformed body (not JSON, wrong JSON types) or a malformed parameter.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    Unauthorized:
+      description: Authentication is configured and the bearer token is missing or wrong.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    Forbidden:
+      description: Built-in templates cannot be deleted.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    NotFound:
+      description: No template or session with that id.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    NotAcceptable:
+      description: '`Accept` names no media type the server can answer with.'
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    Conflict:
+      description: Conflicts with the current state (a template in use by a session; a name taken; a handle on an anchor).
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    PreconditionFailed:
+      description: '`If-Match` names a stale revision; nothing changed.'
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    PayloadTooLarge:
+      description: The body, or the mesh in it, is over the configured limits.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    UnsupportedMediaType:
+      description: The body's `Content-Type` is not one this operation reads.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    UnprocessableContent:
+      description: Valid JSON but an invalid request (empty selection, index out of range, unknown field, non-finite numbers, degenerate geometry). `field` or `index` says where.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    TooManyRequests:
+      description: Over a capacity limit (sessions or factorization memory).
+      headers:
+        Retry-After:
+          $ref: "#/components/headers/RetryAfter"
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    ServiceUnavailable:
+      description: Starting, draining, or every CPU worker busy.
+      headers:
+        Retry-After:
+          $ref: "#/components/headers/RetryAfter"
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    NotImplemented:
+      description: The operation is part of the contract but not in this release.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+  schemas:
+    Health:
+      type: object
+      required: ["status"]
+      properties:
+        status:
+          type: string
+          examples: ["ok"]
+    Vec3:
+      type: array
+      items:
+        type: number
+      minItems: 3
+      maxItems: 3
+    Vec2:
+      type: array
+      items:
+        type: number
+      minItems: 2
+      maxItems: 2
+    Bbox:
+      type: object
+      required: ["min", "max"]
+      properties:
+        min:
+          $ref: "#/components/schemas/Vec3"
+        max:
+          $ref: "#/components/schemas/Vec3"
+    BinaryMesh:
+      description: A GLB file (glTF 2.0 binary container).
+      type: string
+      format: binary
+    TextMesh:
+      description: The text of an OBJ or OFF file.
+      type: string
+    GltfDocument:
+      description: A glTF 2.0 JSON document with every buffer embedded as a base64 data URI.
+      type: object
+      required: ["asset"]
+      properties:
+        asset:
+          type: object
+          required: ["version"]
+          properties:
+            version:
+              type: string
+    TemplateList:
+      type: object
+      required: ["templates"]
+      properties:
+        templates:
+          type: array
+          items:
+            $ref: "#/components/schemas/TemplateSummary"
+    TemplateSummary:
+      type: object
+      required: ["id", "name", "builtin", "vertices", "faces", "components", "boundary_loops", "bbox"]
+      properties:
+        id:
+          type: string
+        name:
+          type: string
+        builtin:
+          type: boolean
+        vertices:
+          description: welded (solver) vertices
+          type: integer
+          minimum: 0
+        faces:
+          type: integer
+          minimum: 0
+        components:
+          type: integer
+          minimum: 0
+        boundary_loops:
+          type: integer
+          minimum: 0
+        bbox:
+          $ref: "#/components/schemas/Bbox"
+    TemplateMeshJson:
+      description: The template's solver mesh.
+      type: object
+      required: ["positions", "triangles"]
+      properties:
+        template:
+          type: string
+        positions:
+          description: "#V by 3 rest positions of the solver vertices"
+          type: array
+          items:
+            $ref: "#/components/schemas/Vec3"
+        triangles:
+          description: "#F by 3 solver vertex indices"
+          type: array
+          items:
+            type: array
+            items:
+              type: integer
+              minimum: 0
+            minItems: 3
+            maxItems: 3
+    Selector:
+      description: A non-empty set of solver vertices. An empty selection is an error (422).
+      oneOf:
+        - $ref: "#/components/schemas/VerticesSelector"
+        - $ref: "#/components/schemas/SphereSelector"
+        - $ref: "#/components/schemas/BoxSelector"
+    VerticesSelector:
+      type: object
+      required: ["vertices"]
+      additionalProperties: false
+      properties:
+        vertices:
+          $ref: "#/components/schemas/VertexList"
+    SphereSelector:
+      type: object
+      required: ["sphere"]
+      additionalProperties: false
+      properties:
+        sphere:
+          $ref: "#/components/schemas/Sphere"
+    BoxSelector:
+      type: object
+      required: ["box"]
+      additionalProperties: false
+      properties:
+        box:
+          $ref: "#/components/schemas/Box"
+    VertexList:
+      description: solver vertex indices
+      type: array
+      items:
+        type: integer
+        minimum: 0
+      minItems: 1
+    Sphere:
+      description: every vertex within `radius` of `center`
+      type: object
+      required: ["center", "radius"]
+      additionalProperties: false
+      properties:
+        center:
+          $ref: "#/components/schemas/Vec3"
+        radius:
+          type: number
+          minimum: 0
+    Box:
+      description: every vertex with min <= p <= max (per coordinate)
+      type: object
+      required: ["min", "max"]
+      additionalProperties: false
+      properties:
+        min:
+          $ref: "#/components/schemas/Vec3"
+        max:
+          $ref: "#/components/schemas/Vec3"
+    Method:
+      type: string
+      enum: ["arap", "laplacian", "lse", "gradient"]
+    Weights:
+      type: string
+      enum: ["cotangent", "uniform"]
+    SessionCreate:
+      type: object
+      required: ["template"]
+      additionalProperties: false
+      properties:
+        template:
+          description: a template id
+          type: string
+        method:
+          $ref: "#/components/schemas/Method"
+        weights:
+          $ref: "#/components/schemas/Weights"
+        iterations:
+          description: "arap: maximum local/global iterations (default 10, capped by `max_iterations`)"
+          type: integer
+          minimum: 1
+        tolerance:
+          description: "arap: stop when the relative energy change is below this"
+          type: number
+          minimum: 0
+        anchors:
+          $ref: "#/components/schemas/Selector"
+        roi:
+          $ref: "#/components/schemas/Selector"
+    HandlesUpdate:
+      type: object
+      required: ["handles"]
+      additionalProperties: false
+      properties:
+        handles:
+          description: the whole handle set; it replaces the previous one
+          type: array
+          items:
+            $ref: "#/components/schemas/Handle"
+        weight:
+          description: "null or absent: hard constraints (met exactly); a number: soft constraints with that weight"
+          type: ["number", "null"]
+          exclusiveMinimum: 0
+    Handle:
+      description: A selector (exactly one of vertices, sphere, box) and exactly one target (translation, transform, positions).
+      type: object
+      additionalProperties: false
+      properties:
+        name:
+          type: string
+        vertices:
+          $ref: "#/components/schemas/VertexList"
+        sphere:
+          $ref: "#/components/schemas/Sphere"
+        box:
+          $ref: "#/components/schemas/Box"
+        translation:
+          description: "rest positions + translation"
+          $ref: "#/components/schemas/Vec3"
+        transform:
+          description: a column-major 4x4 matrix applied to the rest positions
+          type: array
+          items:
+            type: number
+          minItems: 16
+          maxItems: 16
+        positions:
+          description: absolute targets, one per selected vertex, in selection order
+          type: array
+          items:
+            $ref: "#/components/schemas/Vec3"
+          minItems: 1
+      allOf:
+        - oneOf:
+            - required: ["vertices"]
+            - required: ["sphere"]
+            - required: ["box"]
+        - oneOf:
+            - required: ["translation"]
+            - required: ["transform"]
+            - required: ["positions"]
+    HandleSummary:
+      type: object
+      required: ["vertices", "target"]
+      properties:
+        name:
+          type: ["string", "null"]
+        vertices:
+          description: how many solver vertices the handle selects
+          type: integer
+          minimum: 0
+        target:
+          description: which target form the handle was given with
+          type: string
+          enum: ["translation", "transform", "positions"]
+    SessionSummary:
+      type: object
+      required: ["id", "template", "method", "weights", "vertices", "faces", "revision", "handles", "anchors", "created_at", "updated_at"]
+      properties:
+        id:
+          type: string
+        template:
+          type: string
+        method:
+          $ref: "#/components/schemas/Method"
+        weights:
+          $ref: "#/components/schemas/Weights"
+        vertices:
+          type: integer
+          minimum: 0
+        faces:
+          type: integer
+          minimum: 0
+        revision:
+          type: integer
+          minimum: 0
+        handles:
+          type: array
+          items:
+            $ref: "#/components/schemas/HandleSummary"
+        anchors:
+          description: how many vertices are anchored
+          type: integer
+          minimum: 0
+        created_at:
+          description: RFC 3339
+          type: string
+          format: date-time
+        updated_at:
+          description: RFC 3339
+          type: string
+          format: date-time
+    MeshJson:
+      type: object
+      required: ["session", "revision", "refactorized", "positions", "energy", "max_constraint_error", "iterations", "timings_ms"]
+      properties:
+        session:
+          type: string
+        revision:
+          type: integer
+          minimum: 0
+        refactorized:
+          description: whether this request factorized the system
+          type: boolean
+        positions:
+          description: "#V by 3 positions of the solver vertices, in order"
+          type: array
+          items:
+            $ref: "#/components/schemas/Vec3"
+        energy:
+          description: the method's energy at the answer; null where it has none
+          type: ["number", "null"]
+        max_constraint_error:
+          description: largest distance of a hard-constrained vertex from its target
+          type: number
+          minimum: 0
+        iterations:
+          type: integer
+          minimum: 0
+        timings_ms:
+          description: milliseconds per phase (`factorize`, `solve`, `encode`, ...)
+          type: object
+          additionalProperties:
+            type: number
+            minimum: 0
+    View:
+      description: "the sketch plane: u, v are the plane's two axes in that order (plane) or right and up (orthographic)"
+      oneOf:
+        - $ref: "#/components/schemas/PlaneView"
+        - $ref: "#/components/schemas/OrthographicView"
+    PlaneView:
+      type: object
+      required: ["type", "plane"]
+      additionalProperties: false
+      properties:
+        type:
+          const: plane
+        plane:
+          type: string
+          enum: ["xz", "xy", "yz"]
+    OrthographicView:
+      type: object
+      required: ["type", "eye", "target", "up"]
+      additionalProperties: false
+      properties:
+        type:
+          const: orthographic
+        eye:
+          $ref: "#/components/schemas/Vec3"
+        target:
+          $ref: "#/components/schemas/Vec3"
+        up:
+          $ref: "#/components/schemas/Vec3"
+    Stroke:
+      type: object
+      required: ["points"]
+      additionalProperties: false
+      properties:
+        points:
+          type: array
+          items:
+            $ref: "#/components/schemas/Vec2"
+          minItems: 1
+        closed:
+          type: boolean
+          default: false
+    Correspondence:
+      type: object
+      required: ["stroke", "point", "vertex"]
+      additionalProperties: false
+      properties:
+        stroke:
+          description: index into `strokes`
+          type: integer
+          minimum: 0
+        point:
+          description: snapped to the nearest point on that stroke
+          $ref: "#/components/schemas/Vec2"
+        vertex:
+          description: solver vertex index
+          type: integer
+          minimum: 0
+    SketchUpdate:
+      type: object
+      required: ["strokes"]
+      additionalProperties: false
+      properties:
+        view:
+          $ref: "#/components/schemas/View"
+        strokes:
+          type: array
+          items:
+            $ref: "#/components/schemas/Stroke"
+        smoothing:
+          type: object
+          additionalProperties: false
+          properties:
+            lambda:
+              type: number
+            iterations:
+              type: integer
+              minimum: 0
+        correspondences:
+          type: array
+          items:
+            $ref: "#/components/schemas/Correspondence"
+        align:
+          description: similarity alignment first (needs at least 4 correspondences)
+          type: boolean
+          default: true
+        fit:
+          type: string
+          enum: ["gradient", "lse", "arap", "none"]
+          default: gradient
+        alpha:
+          description: shape weight (thesis 0.2)
+          type: number
+        beta:
+          description: position weight (thesis 1.0)
+          type: number
+        auto_correspond:
+          description: match the template silhouette to the strokes
+          type: boolean
+          default: false
+    Problem:
+      description: RFC 9457 problem details.
+      type: object
+      required: ["type", "title", "status"]
+      properties:
+        type:
+          description: a stable URI reference naming the kind of problem
+          type: string
+        title:
+          type: string
+        status:
+          type: integer
+          minimum: 400
+          maximum: 599
+        detail:
+          type: string
+        field:
+          description: a JSON pointer (RFC 6901) into the request body at fault
+          type: string
+        index:
+          description: the vertex, handle or stroke index at fault
+          type: integer
+        instance:
+          type: string
