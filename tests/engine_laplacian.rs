@@ -371,6 +371,38 @@ fn bad_constraints_are_errors_not_nan() {
     assert_eq!(out.solution.positions, mesh.positions);
 }
 
+#[test]
+fn vertex_in_degenerate_faces_only_is_finite() {
+    // A vertex on the middle of a strip edge, joined by a zero-area face only:
+    // it has no cotangent energy (stays at rest) and a uniform one (moves).
+    let mut mesh = strip();
+    let (a, b) = (20u32, 21u32);
+    let pa = mesh.positions[a as usize];
+    let pb = mesh.positions[b as usize];
+    let mid = mesh.positions.len() as u32;
+    mesh.positions.push([
+        0.5 * (pa[0] + pb[0]),
+        0.5 * (pa[1] + pb[1]),
+        0.5 * (pa[2] + pb[2]),
+    ]);
+    mesh.triangles.push([a, b, mid]);
+    let h = strip_handles(&mesh);
+    let t = [0.1, 0.2, 0.3];
+    let moved = |p: [f64; 3]| [p[0] + t[0], p[1] + t[1], p[2] + t[2]];
+    let mut d = deformer(&mesh, Weights::Cotangent);
+    let out = d.deform(&hard(handles_to(&h, moved, &mesh))).unwrap();
+    assert!(all_finite(&out.solution.positions));
+    assert_eq!(
+        out.solution.positions[mid as usize],
+        mesh.positions[mid as usize]
+    );
+    let n = mid as usize;
+    assert!(max_abs(&out.solution.positions[..n], &map(&mesh, moved)[..n]) < 1e-10);
+    let mut d = deformer(&mesh, Weights::Uniform);
+    let out = d.deform(&hard(handles_to(&h, moved, &mesh))).unwrap();
+    assert!(max_abs(&out.solution.positions, &map(&mesh, moved)) < 1e-10);
+}
+
 /// Minimal OBJ reader for the test meshes (`v x y z` and triangular `f a b c`,
 /// 1-based, optional `/vt/vn` suffixes).
 fn read_obj(path: &str) -> TriMesh {

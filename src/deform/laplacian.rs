@@ -112,11 +112,18 @@ impl Laplacian {
             Weights::Cotangent => cotangent_laplacian(mesh, false),
             Weights::Uniform => uniform_laplacian(mesh),
         };
-        let lt = l
-            .as_ref()
-            .transpose()
-            .to_col_major()
-            .expect("transposing allocates only");
+        // The cotangent Laplacian is symmetric (Lᵀ = L); only the uniform one
+        // needs an explicit transpose.
+        let transposed = match weights {
+            Weights::Cotangent => None,
+            Weights::Uniform => Some(
+                l.as_ref()
+                    .transpose()
+                    .to_col_major()
+                    .expect("transposing allocates only"),
+            ),
+        };
+        let lt = transposed.as_ref().unwrap_or(&l);
         let q = sparse_sparse_matmul(lt.as_ref(), l.as_ref(), 1.0, Par::Seq)
             .expect("the product of two in-range sparse matrices allocates only");
         let rest = mesh.positions.clone();
@@ -124,7 +131,7 @@ impl Laplacian {
         let mut delta = Mat::zeros(n, 3);
         spmm(&l, &xr, &mut delta);
         let mut b = Mat::zeros(n, 3);
-        spmm(&lt, &delta, &mut b);
+        spmm(lt, &delta, &mut b);
         let energyless = (0..n)
             .map(|c| l.val_of_col(c).iter().all(|&v| v == 0.0))
             .collect();
