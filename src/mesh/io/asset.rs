@@ -15,7 +15,8 @@
 //! The solver mesh ([`Asset::mesh`]) is in world space (node transforms
 //! applied), f64, with one vertex per distinct position in order of first
 //! appearance over (meshes, node instances of each mesh, primitives,
-//! vertices). Triangles that collapse when welded (a repeated index) are
+//! vertices); positions under different node world matrices are never
+//! merged (see `weld_by_transform`). Triangles that collapse when welded (a repeated index) are
 //! dropped from the solver mesh only; the glTF keeps them.
 
 use std::collections::HashMap;
@@ -353,24 +354,11 @@ impl Asset {
         })
     }
 
-    /// Build from an imported glTF: weld world-space positions over every
-    /// primitive instance, in order.
+    /// Build from an imported glTF: weld over every primitive instance, in
+    /// order (see [`weld_by_transform`]).
     fn from_gltf(g: gltf_import::Imported) -> Result<Asset, ImportError> {
         let gltf_import::Imported { doc, prims } = g;
-        let mut world_positions = Vec::new();
-        for p in &prims {
-            for l in &p.local_positions {
-                let w = if p.instance.identity {
-                    l.map(f64::from)
-                } else {
-                    let v = p.instance.world
-                        * Vector4::new(f64::from(l[0]), f64::from(l[1]), f64::from(l[2]), 1.0);
-                    [v[0], v[1], v[2]]
-                };
-                world_positions.push(w);
-            }
-        }
-        let welded = weld(&world_positions);
+        let welded = weld_by_transform(&prims);
         let mut instances = Vec::with_capacity(prims.len());
         let mut triangles = Vec::new();
         let mut base = 0usize;
@@ -430,6 +418,46 @@ impl Asset {
     /// Write the asset at rest (the solver positions of the import).
     pub fn export_rest(&self, format: ExportFormat) -> Result<Vec<u8>, ExportError> {
         self.export(&self.mesh.positions, format)
+    }
+}
+
+/// Weld glTF vertices into solver vertices: one per distinct
+/// (world transform, local f32 position), in order of first appearance over
+/// the primitive instances (API.md "Vertex indices"), positions compared
+/// bit for bit with -0.0 == 0.0 (as [`weld`]). Vertices under *different*
+/// world matrices are never welded, even where they coincide in world space:
+/// their positions are stored in f32 local space, so coincidence would not
+/// survive an export and re-import (and two instances of one mesh stay
+/// independent). Nodes sharing one world matrix (typically the identity)
+/// weld together. Solver positions are world = M × local, in f64.
+fn weld_by_transform(prims: &[gltf_import::ImportedPrim]) -> crate::mesh::Welded {
+    let mut groups: HashMap<[u64; 16], u32> = HashMap::new();
+    let mut first: HashMap<(u32, [u32; 3]), u32> = HashMap::new();
+    let mut positions = Vec::new();
+    let mut map = Vec::new();
+    for p in prims {
+        let bits: [u64; 16] = std::array::from_fn(|k| p.instance.world[k].to_bits());
+        let next = groups.len() as u32;
+        let group = *groups.entry(bits).or_insert(next);
+        for l in &p.local_positions {
+            let key = l.map(|c| if c == 0.0 { 0 } else { c.to_bits() });
+            let w = *first.entry((group, key)).or_insert_with(|| {
+                let world = if p.instance.identity {
+                    l.map(f64::from)
+                } else {
+                    let v = p.instance.world
+                        * Vector4::new(f64::from(l[0]), f64::from(l[1]), f64::from(l[2]), 1.0);
+                    [v[0], v[1], v[2]]
+                };
+                positions.push(world);
+                (positions.len() - 1) as u32
+            });
+            map.push(w);
+        }
+    }
+    crate::mesh::Welded {
+        positions,
+        original_to_welded: map,
     }
 }
 
