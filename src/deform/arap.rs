@@ -1,26 +1,834 @@
-//! Arap (placeholder during development).
-use crate::deform::{DeformError, Layout, PreparedMethod, Solution};
+//! As-rigid-as-possible surface modeling (Sorkine & Alexa, SGP 2007;
+//! ALGORITHMS.md §4): the "spokes" energy with clamped cotangent weights,
+//! solved by local/global iterations over a factorize-once global matrix.
+//!
+//! Energy (ALGORITHMS.md §4.1):
+//! `E(V', R) = Σ_i Σ_{j∈N(i)} w_ij ‖(p'_i − p'_j) − R_i (p_i − p_j)‖²`,
+//! summed over *directed* edges (each undirected edge twice, once per end).
+//!
+//! Weights: `w_ij = ½ (cot α_ij + cot β_ij)` **clamped at 0**, CGAL's
+//! convention for `ORIGINAL_ARAP`: with non-negative weights both steps are
+//! descent steps, so the energy never increases (§1.2, §4.4). A clamped
+//! weight is raised to a floor of `1e-12 ×` the mean positive weight instead
+//! of exactly 0, so a vertex whose every edge clamps still has a (negligible)
+//! coupling and the global matrix stays positive definite on every held
+//! component; this changes the energy by a relative ~1e-12.
+//!
+//! Iteration semantics: each iteration runs the local step (best rotations
+//! `R_i` for the *current* positions) and then the global step (new
+//! positions for those rotations), libigl's order (`arap_solve`). The
+//! current positions start as the caller's `initial` (the previous solution,
+//! or the rest mesh) **as given**: the first local step fits the rotations
+//! to that shape and the first global step imposes the constraints. This is
+//! CGAL's start (its `deform()` begins with a global step using the
+//! rotations of the previous state, the identity at rest), so a first
+//! iteration from rest is a Laplacian solve and a translation of all handles
+//! is reproduced exactly in one iteration. Snapping the hard vertices onto
+//! their targets before the first local step (libigl's convention for its
+//! initial guess) is what a caller gets by passing such an `initial`.
+//! Iteration stops after `iterations`, or when the relative energy change
+//! `|E_k − E_{k−1}| / max(E_k, tiny)` falls below `tolerance` (the check is
+//! skipped on the first iteration, as in CGAL's `deform()`), or when the
+//! energy is negligible (below `1e-24 ×` the rest scale `Σ w_ij |e_ij|²`).
+//! The reported energy is `E(V'_k, R_k)`: the final positions with the
+//! rotations of the last local step.
+//!
+//! Soft handles: the minimised objective is `E + Σ_s w_s ‖p'_s − t_s‖²`.
+//!
+//! Performance layout: one-rings and weights in CSR arrays aligned with each
+//! other, rest edge vectors stored per directed edge, rayon over fixed vertex
+//! chunks for the local step, the right-hand side and the energy (per-chunk
+//! partial sums added in a fixed order, so results are deterministic), and
+//! every buffer allocated in `new`/`prepare` — the iteration loop allocates
+//! nothing.
+
+use faer::sparse::Triplet;
+use faer::Mat;
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+use crate::deform::operators::cotangent_weights;
+use crate::deform::solver::{sparse_from_triplets, FixedQuadratic, SparseMatrix};
+use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError};
 use crate::mesh::{Topology, TriMesh};
 
-pub struct Arap;
+/// Vertices per rayon task in the local step, the right-hand side and the energy.
+const CHUNK: usize = 512;
+
+/// Relative floor for clamped weights (see the module documentation).
+const WEIGHT_FLOOR: f64 = 1e-12;
+
+/// Energies below this fraction of `Σ w_ij |e_ij|²` count as converged.
+const ENERGY_NEGLIGIBLE: f64 = 1e-24;
+
+/// The prepared global system for one layout key.
+struct Prepared {
+    known: Vec<usize>,
+    soft: Vec<(usize, u64)>,
+    fq: FixedQuadratic,
+}
+
+impl Prepared {
+    fn matches(&self, layout: &Layout) -> bool {
+        self.known == layout.known
+            && self.soft.len() == layout.soft.len()
+            && self
+                .soft
+                .iter()
+                .zip(&layout.soft)
+                .all(|(a, b)| a.0 == b.0 && a.1 == b.1.to_bits())
+    }
+}
+
+/// ARAP deformation on a fixed rest mesh (spokes energy, clamped cot weights).
+pub struct Arap {
+    n: usize,
+    /// #V by 3 rest positions.
+    rest: Vec<[f64; 3]>,
+    /// CSR offsets (#V + 1) into `nbr` / `edge`.
+    offsets: Vec<usize>,
+    /// Sorted one-ring of each vertex, concatenated.
+    nbr: Vec<u32>,
+    /// Per directed edge (i → j): rest edge `e_ij = p_i − p_j` and weight `w_ij`.
+    edge: Vec<[f64; 4]>,
+    /// Per vertex `c_i = Σ_j (w_ij / 2) e_ij` (the `R_i` half of the right-hand side).
+    half_sum: Vec<[f64; 3]>,
+    /// `K = −L_clamped`, #V by #V, symmetric positive semidefinite (an
+    /// assembly failure, i.e. out of memory, is reported by `prepare`).
+    k: Result<SparseMatrix, SolverError>,
+    /// `Σ w_ij |e_ij|²`, the scale of the energy.
+    energy_scale: f64,
+    iterations: usize,
+    tolerance: f64,
+    system: Option<Prepared>,
+    /// Soft set passed to the solver, (vertex, w/2) (see `prepare`).
+    soft_half: Vec<(usize, f64)>,
+    rotations: Vec<Matrix3<f64>>,
+    /// Current positions, #V rows.
+    pos: Vec<[f64; 3]>,
+    /// Right-hand side rows, filled in parallel.
+    rhs_rows: Vec<[f64; 3]>,
+    /// #V by 3 right-hand side and solution.
+    rhs: Mat<f64>,
+    sol: Mat<f64>,
+    /// Per-chunk energy partial sums.
+    partial: Vec<f64>,
+    /// Energy after each iteration of the last solve.
+    history: Vec<f64>,
+}
+
+impl std::fmt::Debug for Arap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Arap")
+            .field("n", &self.n)
+            .field("directed_edges", &self.nbr.len())
+            .field("iterations", &self.iterations)
+            .field("tolerance", &self.tolerance)
+            .field("prepared", &self.system.is_some())
+            .finish()
+    }
+}
+
+/// Rotation `R ∈ SO(3)` maximising `tr(R S)` for a 3×3 covariance
+/// `S = Σ_j w_j e_j e'_jᵀ` (Sorkine 2009, ALGORITHMS.md §4.2): with
+/// `S = U Σ Vᵀ`, `R = V Uᵀ`; when `det R < 0` the column of `U` for the
+/// smallest singular value is negated (CGAL's reflection fix). Returns the
+/// identity for a non-finite `S` or if the SVD does not converge.
+pub fn best_rotation(s: &Matrix3<f64>) -> Matrix3<f64> {
+    if !s.iter().all(|x| x.is_finite()) {
+        return Matrix3::identity();
+    }
+    let Some(svd) = s.try_svd(true, true, f64::EPSILON, 1000) else {
+        return Matrix3::identity();
+    };
+    let (Some(mut u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Matrix3::identity();
+    };
+    let mut r = v_t.transpose() * u.transpose();
+    if r.determinant() < 0.0 {
+        let sv = svd.singular_values;
+        let mut smallest = 0;
+        for k in 1..3 {
+            if sv[k] < sv[smallest] {
+                smallest = k;
+            }
+        }
+        u.column_mut(smallest).neg_mut();
+        r = v_t.transpose() * u.transpose();
+    }
+    r
+}
+
+/// Newton steps allowed before [`best_rotation_from`] falls back to the SVD.
+const NEWTON_STEPS: usize = 8;
+/// Newton stops once the rotation update is below this angle (radians).
+const NEWTON_STEP_TOL: f64 = 1e-11;
+/// Smallest pivot of `tr(A) I − sym(A)` accepted, relative to `‖S‖_F`.
+const NEWTON_MARGIN: f64 = 1e-4;
+
+/// Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method).
+fn quat_from_matrix(r: &Matrix3<f64>) -> [f64; 4] {
+    let t = r[(0, 0)] + r[(1, 1)] + r[(2, 2)];
+    let q = if t > 0.0 {
+        let s = 2.0 * (t + 1.0).sqrt();
+        [
+            0.25 * s,
+            (r[(2, 1)] - r[(1, 2)]) / s,
+            (r[(0, 2)] - r[(2, 0)]) / s,
+            (r[(1, 0)] - r[(0, 1)]) / s,
+        ]
+    } else if r[(0, 0)] > r[(1, 1)] && r[(0, 0)] > r[(2, 2)] {
+        let s = 2.0 * (1.0 + r[(0, 0)] - r[(1, 1)] - r[(2, 2)]).max(0.0).sqrt();
+        [
+            (r[(2, 1)] - r[(1, 2)]) / s,
+            0.25 * s,
+            (r[(0, 1)] + r[(1, 0)]) / s,
+            (r[(0, 2)] + r[(2, 0)]) / s,
+        ]
+    } else if r[(1, 1)] > r[(2, 2)] {
+        let s = 2.0 * (1.0 + r[(1, 1)] - r[(0, 0)] - r[(2, 2)]).max(0.0).sqrt();
+        [
+            (r[(0, 2)] - r[(2, 0)]) / s,
+            (r[(0, 1)] + r[(1, 0)]) / s,
+            0.25 * s,
+            (r[(1, 2)] + r[(2, 1)]) / s,
+        ]
+    } else {
+        let s = 2.0 * (1.0 + r[(2, 2)] - r[(0, 0)] - r[(1, 1)]).max(0.0).sqrt();
+        [
+            (r[(1, 0)] - r[(0, 1)]) / s,
+            (r[(0, 2)] + r[(2, 0)]) / s,
+            (r[(1, 2)] + r[(2, 1)]) / s,
+            0.25 * s,
+        ]
+    };
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if n.is_finite() && n > 0.5 {
+        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+    } else {
+        [1.0, 0.0, 0.0, 0.0]
+    }
+}
+
+/// Rotation matrix of a unit quaternion (w, x, y, z).
+fn matrix_from_quat(q: &[f64; 4]) -> Matrix3<f64> {
+    let [w, x, y, z] = *q;
+    Matrix3::new(
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
+}
+
+/// Newton's method for `max_R tr(R S)` on SO(3) from `guess`; `None` when it
+/// does not certify the maximum (then the SVD is used).
+///
+/// With `A = R S` and the update `R ← exp([ω]×) R`, the second-order model is
+/// `tr A + gᵀω − ½ ωᵀ H ω` with `g = (A₂₃ − A₃₂, A₃₁ − A₁₃, A₁₂ − A₂₁)` and
+/// `H = tr(A) I − sym(A)`, so `ω = H⁻¹ g` (the step is applied through the
+/// quaternion `(1, ω/2)`, a retraction that keeps `R` exactly orthonormal).
+/// At a critical point `A` is symmetric with eigenvalues `±σ_k`, and `H`
+/// positive definite (all pairwise sums of those eigenvalues `> 0`) holds only
+/// at the maximiser with `det R = +1` — the SVD answer with the reflection
+/// fix. So convergence with `H` safely positive definite certifies the
+/// result; otherwise (rank ≤ 1 or nearly degenerate `S`, a far guess) `None`.
+fn newton_rotation(s: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let scale = s.norm();
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    let margin = NEWTON_MARGIN * scale;
+    let mut q = quat_from_matrix(guess);
+    for _ in 0..NEWTON_STEPS {
+        let r = matrix_from_quat(&q);
+        let a = r * s;
+        let g = [
+            a[(1, 2)] - a[(2, 1)],
+            a[(2, 0)] - a[(0, 2)],
+            a[(0, 1)] - a[(1, 0)],
+        ];
+        let t = a[(0, 0)] + a[(1, 1)] + a[(2, 2)];
+        let h00 = t - a[(0, 0)];
+        let h11 = t - a[(1, 1)];
+        let h22 = t - a[(2, 2)];
+        let h01 = -0.5 * (a[(0, 1)] + a[(1, 0)]);
+        let h02 = -0.5 * (a[(0, 2)] + a[(2, 0)]);
+        let h12 = -0.5 * (a[(1, 2)] + a[(2, 1)]);
+        // LDLᵀ of H with a positive-definiteness margin.
+        let d0 = h00;
+        // `d > margin` is false for NaN too.
+        let pd = |d: f64| d > margin;
+        if !pd(d0) {
+            return None;
+        }
+        let l10 = h01 / d0;
+        let l20 = h02 / d0;
+        let d1 = h11 - l10 * h01;
+        if !pd(d1) {
+            return None;
+        }
+        let l21 = (h12 - l20 * h01) / d1;
+        let d2 = h22 - l20 * h02 - l21 * l21 * d1;
+        if !pd(d2) {
+            return None;
+        }
+        let y1 = g[1] - l10 * g[0];
+        let y2 = g[2] - l20 * g[0] - l21 * y1;
+        let w2 = y2 / d2;
+        let w1 = y1 / d1 - l21 * w2;
+        let w0 = g[0] / d0 - l10 * w1 - l20 * w2;
+        // q ← (1, ω/2) ⊗ q, normalised.
+        let (dx, dy, dz) = (0.5 * w0, 0.5 * w1, 0.5 * w2);
+        let [qw, qx, qy, qz] = q;
+        let nq = [
+            qw - (dx * qx + dy * qy + dz * qz),
+            qx + dx * qw + (dy * qz - dz * qy),
+            qy + dy * qw + (dz * qx - dx * qz),
+            qz + dz * qw + (dx * qy - dy * qx),
+        ];
+        let n = (nq[0] * nq[0] + nq[1] * nq[1] + nq[2] * nq[2] + nq[3] * nq[3]).sqrt();
+        if !(n.is_finite() && n > 0.0) {
+            return None;
+        }
+        q = [nq[0] / n, nq[1] / n, nq[2] / n, nq[3] / n];
+        if w0 * w0 + w1 * w1 + w2 * w2 < NEWTON_STEP_TOL * NEWTON_STEP_TOL {
+            return Some(matrix_from_quat(&q));
+        }
+    }
+    None
+}
+
+/// [`best_rotation`] warm-started from `guess` (the previous rotation): a
+/// few certified Newton steps (see `newton_rotation`), falling back to the
+/// SVD when they do not certify the maximum. Same result as
+/// [`best_rotation`] to ~1e-12, several times faster when `guess` is close.
+pub fn best_rotation_from(s: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
+    newton_rotation(s, guess).unwrap_or_else(|| best_rotation(s))
+}
+
+/// Covariance `S_i = Σ_j w_ij e_ij e'_ijᵀ` of vertex `i` (ALGORITHMS.md §4.2).
+#[inline]
+fn covariance(
+    i: usize,
+    offsets: &[usize],
+    nbr: &[u32],
+    edge: &[[f64; 4]],
+    pos: &[[f64; 3]],
+) -> Matrix3<f64> {
+    let pi = pos[i];
+    let mut s = [0.0f64; 9];
+    for e in offsets[i]..offsets[i + 1] {
+        let pj = pos[nbr[e] as usize];
+        let [ex, ey, ez, w] = edge[e];
+        let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
+        let we = [w * ex, w * ey, w * ez];
+        for a in 0..3 {
+            for b in 0..3 {
+                s[3 * a + b] += we[a] * d[b];
+            }
+        }
+    }
+    Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8])
+}
+
+/// Fused local step (ALGORITHMS.md §4.2), in parallel over vertex chunks:
+/// for every vertex `i`, the energy term `Σ_j w_ij ‖e'_ij − R_i e_ij‖²` of
+/// `pos` (#V by 3) with the rotation currently in `rot[i]` (summed per chunk
+/// into `partial`, #V/CHUNK rounded up), then the best rotation for `pos`
+/// warm-started from that rotation, written back into `rot[i]`.
+fn local_pass(
+    offsets: &[usize],
+    nbr: &[u32],
+    edge: &[[f64; 4]],
+    pos: &[[f64; 3]],
+    rot: &mut [Matrix3<f64>],
+    partial: &mut [f64],
+) {
+    rot.par_chunks_mut(CHUNK)
+        .zip(partial.par_iter_mut())
+        .enumerate()
+        .for_each(|(c, (chunk, part))| {
+            let mut acc = 0.0;
+            for (k, r) in chunk.iter_mut().enumerate() {
+                let i = c * CHUNK + k;
+                let pi = pos[i];
+                let ro = *r;
+                let mut s = [0.0f64; 9];
+                for e in offsets[i]..offsets[i + 1] {
+                    let pj = pos[nbr[e] as usize];
+                    let [ex, ey, ez, w] = edge[e];
+                    let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
+                    let we = [w * ex, w * ey, w * ez];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            s[3 * a + b] += we[a] * d[b];
+                        }
+                    }
+                    let res = [
+                        d[0] - (ro[(0, 0)] * ex + ro[(0, 1)] * ey + ro[(0, 2)] * ez),
+                        d[1] - (ro[(1, 0)] * ex + ro[(1, 1)] * ey + ro[(1, 2)] * ez),
+                        d[2] - (ro[(2, 0)] * ex + ro[(2, 1)] * ey + ro[(2, 2)] * ez),
+                    ];
+                    acc += w * (res[0] * res[0] + res[1] * res[1] + res[2] * res[2]);
+                }
+                let sm = Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8]);
+                *r = best_rotation_from(&sm, &ro);
+            }
+            *part = acc;
+        });
+}
+
+/// Energy terms `Σ_j w_ij ‖e'_ij − R_i e_ij‖²` of `pos` (#V by 3) with `rot`
+/// (#V), summed per vertex chunk into `partial` (#V/CHUNK rounded up).
+fn energy_partials(
+    offsets: &[usize],
+    nbr: &[u32],
+    edge: &[[f64; 4]],
+    pos: &[[f64; 3]],
+    rot: &[Matrix3<f64>],
+    partial: &mut [f64],
+) {
+    let n = pos
+        .len()
+        .min(rot.len())
+        .min(offsets.len().saturating_sub(1));
+    partial.par_iter_mut().enumerate().for_each(|(c, out)| {
+        let mut acc = 0.0;
+        for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+            let r = &rot[i];
+            let pi = pos[i];
+            for e in offsets[i]..offsets[i + 1] {
+                let pj = pos[nbr[e] as usize];
+                let [ex, ey, ez, w] = edge[e];
+                let re = [
+                    r[(0, 0)] * ex + r[(0, 1)] * ey + r[(0, 2)] * ez,
+                    r[(1, 0)] * ex + r[(1, 1)] * ey + r[(1, 2)] * ez,
+                    r[(2, 0)] * ex + r[(2, 1)] * ey + r[(2, 2)] * ez,
+                ];
+                let d = [
+                    pi[0] - pj[0] - re[0],
+                    pi[1] - pj[1] - re[1],
+                    pi[2] - pj[2] - re[2],
+                ];
+                acc += w * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+            }
+        }
+        *out = acc;
+    });
+}
 
 impl Arap {
-    pub fn new(_mesh: &TriMesh, _topology: &Topology, _iterations: usize, _tolerance: f64) -> Self {
-        Arap
+    /// Precompute the clamped cot weights per directed edge (CSR aligned
+    /// with the topology's sorted one-rings; [`cotangent_weights`] with
+    /// clamping) and the global matrix `K = −L_clamped`.
+    /// `iterations` is the maximum number of local/global iterations (at
+    /// least 1 is run), `tolerance` the relative energy change that stops them.
+    pub fn new(mesh: &TriMesh, topology: &Topology, iterations: usize, tolerance: f64) -> Self {
+        let n = mesh.positions.len();
+        let rest = mesh.positions.clone();
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0);
+        let mut nbr = Vec::new();
+        for v in 0..n {
+            nbr.extend(topology.neighbors(v).iter().filter(|&&j| (j as usize) < n));
+            offsets.push(nbr.len());
+        }
+        let slot = |i: usize, j: u32| -> Option<usize> {
+            nbr[offsets[i]..offsets[i + 1]]
+                .binary_search(&j)
+                .ok()
+                .map(|p| offsets[i] + p)
+        };
+        let mut weight = vec![0.0f64; nbr.len()];
+        for (a, b, w) in cotangent_weights(mesh, true) {
+            if let (Some(x), Some(y)) = (slot(a as usize, b), slot(b as usize, a)) {
+                weight[x] = w;
+                weight[y] = w;
+            }
+        }
+        let (sum, count) = weight
+            .iter()
+            .filter(|&&w| w > 0.0)
+            .fold((0.0, 0usize), |(s, c), &w| (s + w, c + 1));
+        let floor = if count > 0 {
+            WEIGHT_FLOOR * sum / count as f64
+        } else {
+            WEIGHT_FLOOR
+        };
+        let mut edge = Vec::with_capacity(nbr.len());
+        let mut half_sum = vec![[0.0; 3]; n];
+        let mut triplets = Vec::with_capacity(nbr.len() + n);
+        let mut energy_scale = 0.0;
+        for i in 0..n {
+            let mut diag = 0.0;
+            for e in offsets[i]..offsets[i + 1] {
+                let j = nbr[e] as usize;
+                let w = weight[e].max(floor);
+                let d = [
+                    rest[i][0] - rest[j][0],
+                    rest[i][1] - rest[j][1],
+                    rest[i][2] - rest[j][2],
+                ];
+                edge.push([d[0], d[1], d[2], w]);
+                for a in 0..3 {
+                    half_sum[i][a] += 0.5 * w * d[a];
+                }
+                energy_scale += w * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                diag += w;
+                triplets.push(Triplet::new(i, j, -w));
+            }
+            triplets.push(Triplet::new(i, i, diag));
+        }
+        let k = sparse_from_triplets(n, n, &triplets);
+        Arap {
+            n,
+            pos: rest.clone(),
+            rest,
+            offsets,
+            nbr,
+            edge,
+            half_sum,
+            k,
+            energy_scale,
+            iterations: iterations.max(1),
+            tolerance,
+            system: None,
+            soft_half: Vec::new(),
+            rotations: vec![Matrix3::identity(); n],
+            rhs_rows: vec![[0.0; 3]; n],
+            rhs: Mat::zeros(n, 3),
+            sol: Mat::zeros(n, 3),
+            partial: vec![0.0; n.div_ceil(CHUNK)],
+            history: Vec::with_capacity(iterations.max(1)),
+        }
+    }
+
+    /// Number of vertices.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// The global matrix `K = −L_clamped` (#V by #V), if it could be assembled.
+    pub fn matrix(&self) -> Option<&SparseMatrix> {
+        self.k.as_ref().ok()
+    }
+
+    /// Sorted one-ring of vertex `i` and the clamped weights `w_ij` aligned with it.
+    pub fn ring(&self, i: usize) -> (&[u32], impl Iterator<Item = f64> + '_) {
+        let r = self.offsets[i]..self.offsets[i + 1];
+        (&self.nbr[r.clone()], self.edge[r].iter().map(|e| e[3]))
+    }
+
+    /// Rotations of the last local step (#V).
+    pub fn rotations(&self) -> &[Matrix3<f64>] {
+        &self.rotations
+    }
+
+    /// Current positions (#V by 3): the last global step's output.
+    pub fn positions(&self) -> &[[f64; 3]] {
+        &self.pos
+    }
+
+    /// ARAP energy after each iteration of the last [`solve`](PreparedMethod::solve)
+    /// (soft term included).
+    pub fn energy_history(&self) -> &[f64] {
+        &self.history
+    }
+
+    /// Local step: best rotations (#V) for `positions` (#V by 3) into `out`,
+    /// whose entries on input are the warm starts (e.g. the previous
+    /// rotations; any rotation works, see [`best_rotation_from`]). Extra
+    /// entries of either slice (length mismatch) are left alone.
+    pub fn fit_rotations(&self, positions: &[[f64; 3]], out: &mut [Matrix3<f64>]) {
+        let m = self.n.min(positions.len()).min(out.len());
+        if m < self.n {
+            // Fallback for inconsistent lengths: sequential, only vertices whose
+            // rings are fully available.
+            for (i, r) in out.iter_mut().enumerate().take(m) {
+                let ok = self.nbr[self.offsets[i]..self.offsets[i + 1]]
+                    .iter()
+                    .all(|&j| (j as usize) < m);
+                if ok {
+                    *r = best_rotation(&covariance(
+                        i,
+                        &self.offsets,
+                        &self.nbr,
+                        &self.edge,
+                        positions,
+                    ));
+                }
+            }
+            return;
+        }
+        let mut partial = vec![0.0; self.partial.len()];
+        local_pass(
+            &self.offsets,
+            &self.nbr,
+            &self.edge,
+            positions,
+            &mut out[..m],
+            &mut partial,
+        );
+    }
+
+    /// Local step on `positions` (#V by 3), storing the rotations in the
+    /// object (see [`rotations`](Self::rotations)); the stored rotations are
+    /// the warm starts.
+    pub fn local_step(&mut self, positions: &[[f64; 3]]) {
+        let mut rot = std::mem::take(&mut self.rotations);
+        self.fit_rotations(positions, &mut rot);
+        self.rotations = rot;
+    }
+
+    /// ARAP energy `Σ_i Σ_j w_ij ‖(p'_i − p'_j) − R_i e_ij‖²` of `positions`
+    /// (#V by 3) for given `rotations` (#V). Returns +∞ on a length mismatch.
+    pub fn energy_with(&self, positions: &[[f64; 3]], rotations: &[Matrix3<f64>]) -> f64 {
+        if positions.len() != self.n || rotations.len() != self.n {
+            return f64::INFINITY;
+        }
+        let mut partial = vec![0.0; self.partial.len()];
+        energy_partials(
+            &self.offsets,
+            &self.nbr,
+            &self.edge,
+            positions,
+            rotations,
+            &mut partial,
+        );
+        partial.iter().sum()
+    }
+
+    /// ARAP energy of `positions` (#V by 3) with the best rotations for them
+    /// (one local step, not stored). Returns +∞ on a length mismatch.
+    pub fn energy(&self, positions: &[[f64; 3]]) -> f64 {
+        if positions.len() != self.n {
+            return f64::INFINITY;
+        }
+        let mut rot = vec![Matrix3::identity(); self.n];
+        self.fit_rotations(positions, &mut rot);
+        self.energy_with(positions, &rot)
+    }
+
+    /// Soft term `Σ_s w_s ‖p'_s − t_s‖²` of the stored positions.
+    fn soft_energy(&self, layout: &Layout) -> f64 {
+        let mut e = 0.0;
+        for (s, &(v, w)) in layout.soft.iter().enumerate() {
+            if layout.roles.get(v) == Some(&Role::Soft) {
+                for (d, x) in self.pos[v].iter().enumerate() {
+                    let r = x - layout.soft_targets[(s, d)];
+                    e += w * r * r;
+                }
+            }
+        }
+        e
+    }
+
+    /// Global step for the stored rotations: assemble
+    /// `b_i = Σ_j (w_ij/2)(R_i + R_j) e_ij` (#V by 3, ALGORITHMS.md §4.3) and
+    /// solve `K x = b` with the layout's constraints; the result replaces the
+    /// stored positions. `layout` must be the prepared one (it is prepared
+    /// here otherwise).
+    pub fn global_step(&mut self, layout: &Layout) -> Result<&[[f64; 3]], DeformError> {
+        self.prepare(layout)?;
+        self.global_step_prepared(layout)?;
+        Ok(&self.pos)
+    }
+
+    fn global_step_prepared(&mut self, layout: &Layout) -> Result<(), DeformError> {
+        let (offsets, nbr, edge, half, rot, n) = (
+            &self.offsets,
+            &self.nbr,
+            &self.edge,
+            &self.half_sum,
+            &self.rotations,
+            self.n,
+        );
+        self.rhs_rows
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, rows)| {
+                for (k, b) in rows.iter_mut().enumerate() {
+                    let i = c * CHUNK + k;
+                    if i >= n {
+                        break;
+                    }
+                    let ri = &rot[i];
+                    let h = half[i];
+                    let mut acc = [0.0; 3];
+                    for (a, x) in acc.iter_mut().enumerate() {
+                        *x = ri[(a, 0)] * h[0] + ri[(a, 1)] * h[1] + ri[(a, 2)] * h[2];
+                    }
+                    for e in offsets[i]..offsets[i + 1] {
+                        let rj = &rot[nbr[e] as usize];
+                        let [ex, ey, ez, w] = edge[e];
+                        let hw = 0.5 * w;
+                        for (a, x) in acc.iter_mut().enumerate() {
+                            *x += hw * (rj[(a, 0)] * ex + rj[(a, 1)] * ey + rj[(a, 2)] * ez);
+                        }
+                    }
+                    *b = acc;
+                }
+            });
+        for d in 0..3 {
+            let col = self.rhs.col_as_slice_mut(d);
+            for (x, row) in col.iter_mut().zip(&self.rhs_rows) {
+                *x = row[d];
+            }
+        }
+        let Some(sys) = self.system.as_mut() else {
+            return Err(DeformError::Solver(SolverError::Construction(
+                "the system was not prepared".into(),
+            )));
+        };
+        sys.fq.solve_into(
+            self.rhs.as_ref(),
+            layout.known_values.as_ref(),
+            layout.soft_targets.as_ref(),
+            self.sol.as_mut(),
+        )?;
+        for d in 0..3 {
+            let col = self.sol.col_as_slice(d);
+            for (p, &x) in self.pos.iter_mut().zip(col) {
+                p[d] = x;
+            }
+        }
+        Ok(())
     }
 }
 
 impl PreparedMethod for Arap {
-    fn prepare(&mut self, _layout: &Layout) -> Result<bool, DeformError> {
-        unimplemented!()
+    /// Factorize `K` restricted to the free vertices (hard handles and
+    /// anchors eliminated, soft handles on the diagonal with weight `w/2`, so
+    /// that the global step minimises `E + Σ_s w_s ‖p'_s − t_s‖²`: the ARAP
+    /// energy is `4 (½ xᵀKx − xᵀb) + const` per coordinate).
+    fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
+        if let Some(sys) = &self.system {
+            if sys.matches(layout) {
+                return Ok(false);
+            }
+        }
+        if layout.roles.len() != self.n {
+            return Err(DeformError::Solver(SolverError::Construction(format!(
+                "the layout has {} vertices, the mesh {}",
+                layout.roles.len(),
+                self.n
+            ))));
+        }
+        self.soft_half.clear();
+        self.soft_half
+            .extend(layout.soft.iter().map(|&(v, w)| (v, 0.5 * w)));
+        let soft_bits: Vec<(usize, u64)> =
+            layout.soft.iter().map(|&(v, w)| (v, w.to_bits())).collect();
+        if let Some(sys) = self.system.as_mut() {
+            if sys.known == layout.known {
+                // Same eliminated set: numeric refactorization on the kept symbolic analysis.
+                match sys.fq.set_soft(&self.soft_half) {
+                    Ok(()) => {
+                        sys.soft = soft_bits;
+                        return Ok(true);
+                    }
+                    Err(e) => {
+                        self.system = None;
+                        return Err(e.into());
+                    }
+                }
+            }
+        }
+        self.system = None;
+        let k = self.k.as_ref().map_err(Clone::clone)?;
+        let fq = FixedQuadratic::new(k.as_ref(), &layout.known, &self.soft_half)?;
+        self.system = Some(Prepared {
+            known: layout.known.clone(),
+            soft: soft_bits,
+            fq,
+        });
+        Ok(true)
     }
-    fn solve(&mut self, _layout: &Layout, _initial: &[[f64; 3]]) -> Result<Solution, DeformError> {
-        unimplemented!()
+
+    fn solve(&mut self, layout: &Layout, initial: &[[f64; 3]]) -> Result<Solution, DeformError> {
+        self.prepare(layout)?;
+        self.history.clear();
+        // Start from `initial` as given (see the module documentation).
+        if initial.len() == self.n && initial.iter().all(|p| p.iter().all(|x| x.is_finite())) {
+            self.pos.copy_from_slice(initial);
+        } else {
+            self.pos.copy_from_slice(&self.rest);
+        }
+        // Warm starts of the first local step: the identity, so that a solve
+        // depends on its arguments only.
+        self.rotations.fill(Matrix3::identity());
+        let negligible = ENERGY_NEGLIGIBLE * self.energy_scale;
+        // Iteration 1: local step on `initial`, global step.
+        local_pass(
+            &self.offsets,
+            &self.nbr,
+            &self.edge,
+            &self.pos,
+            &mut self.rotations,
+            &mut self.partial,
+        );
+        self.global_step_prepared(layout)?;
+        let mut prev = f64::INFINITY;
+        let mut done = self.iterations;
+        for it in 1..=self.iterations {
+            // E_it = E(x_it, R_it), fused into the local step of iteration
+            // it + 1 (which reads R_it before replacing it by R_{it+1}), or a
+            // plain energy pass after the last iteration.
+            let last = it == self.iterations;
+            if last {
+                energy_partials(
+                    &self.offsets,
+                    &self.nbr,
+                    &self.edge,
+                    &self.pos,
+                    &self.rotations,
+                    &mut self.partial,
+                );
+            } else {
+                local_pass(
+                    &self.offsets,
+                    &self.nbr,
+                    &self.edge,
+                    &self.pos,
+                    &mut self.rotations,
+                    &mut self.partial,
+                );
+            }
+            let e = self.partial.iter().sum::<f64>() + self.soft_energy(layout);
+            if !e.is_finite() {
+                return Err(DeformError::Solver(SolverError::NonFinite));
+            }
+            if self.history.len() < self.history.capacity() {
+                self.history.push(e);
+            }
+            let converged = e <= negligible
+                || (it > 1 && (e - prev).abs() / e.max(f64::MIN_POSITIVE) < self.tolerance);
+            if last || converged {
+                done = it;
+                break;
+            }
+            prev = e;
+            self.global_step_prepared(layout)?;
+        }
+        let energy = self.history.last().copied();
+        Ok(Solution {
+            positions: self.pos.clone(),
+            energy,
+            iterations: done,
+        })
     }
+
     fn factor_bytes(&self) -> usize {
-        0
+        self.system.as_ref().map_or(0, |s| s.fq.bytes())
     }
+
     fn factor_len(&self) -> usize {
-        0
+        self.system.as_ref().map_or(0, |s| s.fq.factor_len())
     }
 }

@@ -1,0 +1,429 @@
+//! ARAP (Sorkine & Alexa 2007) against the invariance matrix of
+//! ALGORITHMS.md §4 and §13: rest and translation are exact, a rigid motion
+//! is a fixed point and is reached from rest, the energy never increases,
+//! rotations are proper, the factorization is reused, soft tends to hard.
+//! Reference figures come from the numpy oracle
+//! `../shared/algorithms_checks/t3_arap.py` / `t3b.py` on the same strip.
+
+use std::sync::Arc;
+
+use deformd::deform::arap::{best_rotation, best_rotation_from, Arap};
+use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weights};
+use deformd::mesh::{Topology, TriMesh};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// The oracle's `grid(nx, ny, lx, ly, bump)`: a bumpy strip, `z = bump·sin(2x)·cos(3y)`.
+fn grid(nx: usize, ny: usize, lx: f64, ly: f64, bump: f64) -> TriMesh {
+    let mut p = Vec::new();
+    for j in 0..=ny {
+        for i in 0..=nx {
+            let x = lx * i as f64 / nx as f64;
+            let y = ly * j as f64 / ny as f64;
+            p.push([x, y, bump * (2.0 * x).sin() * (3.0 * y).cos()]);
+        }
+    }
+    let mut t = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            let a = (j * (nx + 1) + i) as u32;
+            let b = a + 1;
+            let c = a + nx as u32 + 1;
+            let d = c + 1;
+            t.push([a, b, d]);
+            t.push([a, d, c]);
+        }
+    }
+    TriMesh::new(p, t).unwrap()
+}
+
+/// The ARAP strip of t3_arap.py (125 vertices) and its handles: both ends.
+fn strip() -> (TriMesh, Vec<usize>, Vec<usize>) {
+    let m = grid(24, 4, 8.0, 1.5, 0.1);
+    let left = (0..m.positions.len())
+        .filter(|&i| m.positions[i][0] < 0.4)
+        .collect();
+    let right = (0..m.positions.len())
+        .filter(|&i| m.positions[i][0] > 7.6)
+        .collect();
+    (m, left, right)
+}
+
+fn diag(p: &[[f64; 3]]) -> f64 {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for q in p {
+        for d in 0..3 {
+            lo[d] = lo[d].min(q[d]);
+            hi[d] = hi[d].max(q[d]);
+        }
+    }
+    ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt()
+}
+
+fn max_err(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .flat_map(|(p, q)| (0..3).map(move |d| (p[d] - q[d]).abs()))
+        .fold(0.0, f64::max)
+}
+
+fn ry(a: f64) -> Matrix3<f64> {
+    *Rotation3::from_axis_angle(&Vector3::y_axis(), a).matrix()
+}
+
+fn apply(m: &Matrix3<f64>, t: [f64; 3], p: [f64; 3]) -> [f64; 3] {
+    let v = m * Vector3::new(p[0], p[1], p[2]);
+    [v[0] + t[0], v[1] + t[1], v[2] + t[2]]
+}
+
+fn handles_to(
+    mesh: &TriMesh,
+    idx: &[usize],
+    f: impl Fn([f64; 3]) -> [f64; 3],
+    weight: Option<f64>,
+) -> Constraints {
+    Constraints {
+        handles: idx
+            .iter()
+            .map(|&i| (i as u32, f(mesh.positions[i])))
+            .collect(),
+        handle_weight: weight,
+        ..Default::default()
+    }
+}
+
+fn arap_with(mesh: &TriMesh, iterations: usize, tolerance: f64) -> (Arap, Topology) {
+    let topo = Topology::build(mesh);
+    (Arap::new(mesh, &topo, iterations, tolerance), topo)
+}
+
+/// Rest positions with the known vertices on their targets (libigl's initial guess,
+/// which the numpy oracle uses).
+fn snapped(m: &TriMesh, layout: &Layout) -> Vec<[f64; 3]> {
+    let mut pos = m.positions.clone();
+    for (p, &v) in layout.known.iter().enumerate() {
+        for d in 0..3 {
+            pos[v][d] = layout.known_values[(p, d)];
+        }
+    }
+    pos
+}
+
+fn both(l: &[usize], r: &[usize]) -> Vec<usize> {
+    l.iter().chain(r).copied().collect()
+}
+
+#[test]
+fn zero_displacement_is_rest_with_zero_energy() {
+    let (m, l, r) = strip();
+    let (mut arap, topo) = arap_with(&m, 10, 1e-4);
+    let layout = Layout::resolve(
+        &m.positions,
+        &topo,
+        &handles_to(&m, &both(&l, &r), |p| p, None),
+    )
+    .unwrap();
+    assert!(arap.prepare(&layout).unwrap());
+    let s = arap.solve(&layout, &m.positions).unwrap();
+    assert!(max_err(&s.positions, &m.positions) < 1e-10 * diag(&m.positions));
+    assert!(s.energy.unwrap() < 1e-20, "energy {:?}", s.energy);
+}
+
+#[test]
+fn translation_is_exact_hard_and_soft() {
+    let (m, l, r) = strip();
+    let t = [1.0, -2.0, 0.5];
+    let moved: Vec<[f64; 3]> = m
+        .positions
+        .iter()
+        .map(|p| [p[0] + t[0], p[1] + t[1], p[2] + t[2]])
+        .collect();
+    for weight in [None, Some(10.0)] {
+        let (mut arap, topo) = arap_with(&m, 10, 1e-4);
+        let c = handles_to(
+            &m,
+            &both(&l, &r),
+            |p| [p[0] + t[0], p[1] + t[1], p[2] + t[2]],
+            weight,
+        );
+        let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
+        let s = arap.solve(&layout, &m.positions).unwrap();
+        let e = max_err(&s.positions, &moved);
+        assert!(e < 1e-9 * diag(&m.positions), "{weight:?}: error {e}");
+        assert!(
+            s.energy.unwrap() < 1e-18,
+            "{weight:?}: energy {:?}",
+            s.energy
+        );
+    }
+}
+
+#[test]
+fn rigid_motion_is_a_fixed_point() {
+    let (m, l, r) = strip();
+    let r0 = ry(0.8);
+    let t = [0.3, 1.0, -0.2];
+    let rigid: Vec<[f64; 3]> = m.positions.iter().map(|&p| apply(&r0, t, p)).collect();
+    let (mut arap, topo) = arap_with(&m, 1, 0.0);
+    let c = handles_to(&m, &both(&l, &r), |p| apply(&r0, t, p), None);
+    let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
+    let s = arap.solve(&layout, &rigid).unwrap();
+    assert_eq!(s.iterations, 1);
+    assert!(max_err(&s.positions, &rigid) < 1e-9 * diag(&m.positions));
+    assert!(s.energy.unwrap() < 1e-18);
+    for (i, ri) in arap.rotations().iter().enumerate() {
+        assert!((ri - r0).abs().max() < 1e-9, "R_{i} differs from R0");
+    }
+}
+
+#[test]
+fn rigid_motion_is_reached_from_rest() {
+    let (m, l, r) = strip();
+    let r0 = ry(0.8);
+    let t = [0.3, 1.0, -0.2];
+    let rigid: Vec<[f64; 3]> = m.positions.iter().map(|&p| apply(&r0, t, p)).collect();
+    let c = handles_to(&m, &both(&l, &r), |p| apply(&r0, t, p), None);
+    let mut errors = Vec::new();
+    for iterations in [1, 20, 60, 200] {
+        let (mut arap, topo) = arap_with(&m, iterations, 0.0);
+        let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
+        let s = arap.solve(&layout, &m.positions).unwrap();
+        assert_eq!(s.iterations, iterations);
+        errors.push(max_err(&s.positions, &rigid));
+        if iterations >= 60 {
+            // Same algorithm as the numpy oracle (t3b.py), which starts from the
+            // snapped rest mesh: 0.037295 after 60 iterations, 0.0048440 after 200.
+            let oracle = if iterations == 60 {
+                0.037295
+            } else {
+                0.0048440
+            };
+            let e = max_err(
+                &arap
+                    .solve(&layout, &snapped(&m, &layout))
+                    .unwrap()
+                    .positions,
+                &rigid,
+            );
+            assert!((e - oracle).abs() < 1e-6, "{iterations}: {e} vs {oracle}");
+        }
+    }
+    assert!(errors.windows(2).all(|w| w[1] < w[0]), "{errors:?}");
+    assert!(errors[3] < 1e-2 * diag(&m.positions), "{errors:?}");
+}
+
+/// The 90° bend of t3_arap.py: left end fixed, right end rotated and moved.
+fn bend(m: &TriMesh, l: &[usize], r: &[usize]) -> Constraints {
+    let r90 = ry(std::f64::consts::FRAC_PI_2);
+    let mut c = [0.0; 3];
+    for &i in r {
+        for d in 0..3 {
+            c[d] += m.positions[i][d] / r.len() as f64;
+        }
+    }
+    let mut handles: Vec<(u32, [f64; 3])> = l.iter().map(|&i| (i as u32, m.positions[i])).collect();
+    for &i in r {
+        let p = m.positions[i];
+        let q = apply(&r90, [0.0; 3], [p[0] - c[0], p[1] - c[1], p[2] - c[2]]);
+        handles.push((
+            i as u32,
+            [q[0] + c[0] - 2.0, q[1] + c[1], q[2] + c[2] + 2.5],
+        ));
+    }
+    Constraints {
+        handles,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn energy_never_increases_on_a_bend() {
+    let (m, l, r) = strip();
+    let (mut arap, topo) = arap_with(&m, 40, 0.0);
+    let layout = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
+    arap.prepare(&layout).unwrap();
+    // Low-level: record E after every local and every global step, from the
+    // rest mesh as `solve` does (the first local step fits the identity).
+    let mut pos = m.positions.clone();
+    let mut energies = Vec::new();
+    for _ in 0..40 {
+        arap.local_step(&pos);
+        energies.push(arap.energy_with(&pos, arap.rotations()));
+        pos = arap.global_step(&layout).unwrap().to_vec();
+        energies.push(arap.energy_with(&pos, arap.rotations()));
+    }
+    assert!(energies[0] < 1e-20, "rest rotations are the identity");
+    // From the first global step on (constraints in force) E never increases.
+    let e0 = energies[1];
+    for k in 2..energies.len() {
+        assert!(
+            energies[k] <= energies[k - 1] + 1e-12 * e0,
+            "step {k}: {} -> {}",
+            energies[k - 1],
+            energies[k]
+        );
+    }
+    assert!(energies[79] < 0.05 * e0);
+    // The packaged solve runs the same iterations.
+    let s = arap.solve(&layout, &m.positions).unwrap();
+    let h = arap.energy_history().to_vec();
+    assert_eq!(h.len(), 40);
+    for k in 0..40 {
+        assert!((h[k] - energies[2 * k + 1]).abs() <= 1e-12 * e0);
+    }
+    assert_eq!(s.energy, h.last().copied());
+    assert!(max_err(&s.positions, &pos) < 1e-12);
+    // t3_arap.py (snapped start): 0.888799 after 40 iterations, monotone too.
+    arap.solve(&layout, &snapped(&m, &layout)).unwrap();
+    let h = arap.energy_history();
+    assert!((h[39] - 0.888799).abs() < 1e-5, "final energy {}", h[39]);
+    assert!(h.windows(2).all(|w| w[1] <= w[0] + 1e-12 * h[0]));
+}
+
+#[test]
+fn tolerance_stops_early() {
+    let (m, l, r) = strip();
+    let (mut arap, topo) = arap_with(&m, 500, 1e-3);
+    let layout = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
+    let s = arap.solve(&layout, &m.positions).unwrap();
+    assert!(s.iterations > 1 && s.iterations < 500, "{}", s.iterations);
+    let h = arap.energy_history();
+    let k = h.len() - 1;
+    assert!((h[k] - h[k - 1]).abs() / h[k] < 1e-3);
+    assert!((h[k - 1] - h[k - 2]).abs() / h[k - 1] >= 1e-3);
+}
+
+#[test]
+fn reflection_guard_gives_proper_rotations() {
+    let mut seed = 12345u64;
+    let mut rnd = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
+    };
+    let mut cases = vec![
+        Matrix3::from_diagonal(&Vector3::new(1.0, 2.0, -3.0)),
+        Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, 1.0)),
+        // Rank 2 (a planar one-ring) and rank 1.
+        Matrix3::new(1.0, 0.2, 0.0, 0.3, 2.0, 0.0, 0.0, 0.0, 0.0),
+        Matrix3::new(1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    ];
+    while cases.len() < 200 {
+        let s = Matrix3::from_fn(|_, _| rnd());
+        if s.determinant() < 0.0 {
+            cases.push(s);
+        }
+    }
+    for s in &cases {
+        let r = best_rotation(s);
+        assert!(
+            (r.determinant() - 1.0).abs() < 1e-12,
+            "det {}",
+            r.determinant()
+        );
+        assert!((r.transpose() * r - Matrix3::identity()).abs().max() < 1e-12);
+        // R maximises tr(R S) over SO(3): compare with random rotations near R and far.
+        let best = (r * s).trace();
+        for k in 0..20 {
+            let axis = Vector3::new(rnd(), rnd(), rnd());
+            let angle = if k < 10 { 1e-3 * rnd() } else { 3.0 * rnd() };
+            let q = Rotation3::from_scaled_axis(axis.normalize() * angle).matrix() * r;
+            assert!((q * s).trace() <= best + 1e-12);
+        }
+    }
+    // The warm-started Newton path gives the SVD answer from any guess.
+    for s in &cases[4..] {
+        let r = best_rotation(s);
+        for k in 0..5 {
+            let axis = Vector3::new(rnd(), rnd(), rnd());
+            let angle = [0.0, 1e-3, 0.1, 1.0, 3.0][k];
+            let guess = Rotation3::from_scaled_axis(axis.normalize() * angle).matrix() * r;
+            let rf = best_rotation_from(s, &guess);
+            assert!((rf - r).abs().max() < 1e-9, "guess at {angle} rad");
+        }
+    }
+    // Non-finite input is not propagated.
+    let nan = Matrix3::from_element(f64::NAN);
+    assert_eq!(best_rotation(&nan), Matrix3::identity());
+}
+
+#[test]
+fn factorization_is_reused_for_new_targets() {
+    let (m, l, r) = strip();
+    let mesh = Arc::new(m.clone());
+    let topo = Arc::new(Topology::build(&m));
+    let params = Params {
+        method: Method::Arap,
+        weights: Weights::Cotangent,
+        iterations: 10,
+        tolerance: 0.0,
+    };
+    let a = handles_to(&m, &both(&l, &r), |p| [p[0], p[1] + 0.5, p[2]], None);
+    let b = bend(&m, &l, &r);
+    let mut first = Deformer::new(mesh.clone(), topo.clone(), params);
+    let oa = first.deform(&a).unwrap();
+    assert!(oa.refactorized);
+    first.reset();
+    let ob = first.deform(&b).unwrap();
+    assert!(!ob.refactorized, "same handle set: no refactorization");
+    let mut fresh = Deformer::new(mesh, topo, params);
+    let of = fresh.deform(&b).unwrap();
+    assert!(of.refactorized);
+    assert!(max_err(&ob.solution.positions, &of.solution.positions) < 1e-12);
+    assert!(ob.max_constraint_error < 1e-12);
+
+    // Continuing from the previous answer (the Deformer's default) equals a
+    // fresh method object started from that answer.
+    let oc = first.deform(&a).unwrap();
+    assert!(!oc.refactorized);
+    let (mut arap, topo) = arap_with(&m, 10, 0.0);
+    let layout = Layout::resolve(&m.positions, &topo, &a).unwrap();
+    let s = arap.solve(&layout, &ob.solution.positions).unwrap();
+    assert!(max_err(&oc.solution.positions, &s.positions) < 1e-12);
+}
+
+#[test]
+fn soft_handles_tend_to_hard_ones() {
+    let (m, l, r) = strip();
+    let (mut arap, topo) = arap_with(&m, 10, 0.0);
+    let hard = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
+    let xh = arap.solve(&hard, &m.positions).unwrap().positions;
+    let mut errors = Vec::new();
+    for w in [1e2, 1e4, 1e6] {
+        let mut c = bend(&m, &l, &r);
+        c.handle_weight = Some(w);
+        let soft = Layout::resolve(&m.positions, &topo, &c).unwrap();
+        assert!(arap.prepare(&soft).unwrap());
+        let xs = arap.solve(&soft, &m.positions).unwrap().positions;
+        errors.push(max_err(&xs, &xh));
+    }
+    assert!(errors[0] > errors[1] && errors[1] > errors[2], "{errors:?}");
+    assert!(errors[2] < 1e-4 * diag(&m.positions), "{errors:?}");
+}
+
+#[test]
+fn naive_laplacian_is_not_rigid() {
+    let (m, l, r) = strip();
+    let r0 = ry(0.8);
+    let t = [0.3, 1.0, -0.2];
+    let rigid: Vec<[f64; 3]> = m.positions.iter().map(|&p| apply(&r0, t, p)).collect();
+    let c = handles_to(&m, &both(&l, &r), |p| apply(&r0, t, p), None);
+    let mesh = Arc::new(m.clone());
+    let topo = Arc::new(Topology::build(&m));
+    let run = |method| {
+        let params = Params {
+            method,
+            weights: Weights::Uniform,
+            iterations: 200,
+            tolerance: 0.0,
+        };
+        let mut d = Deformer::new(mesh.clone(), topo.clone(), params);
+        max_err(&d.deform(&c).unwrap().solution.positions, &rigid)
+    };
+    let naive = run(Method::Laplacian);
+    let arap = run(Method::Arap);
+    // t3_arap.py: the naive Laplacian misses by 0.43 under this motion.
+    assert!(naive > 0.1, "naive error {naive}");
+    assert!(arap < naive / 10.0, "arap {arap} vs naive {naive}");
+}
