@@ -210,6 +210,36 @@ fn zero_displacement_reproduces_the_input() {
 }
 
 #[test]
+fn rest_normals_keep_the_input_creases() {
+    for (name, bytes, f, e) in model_files() {
+        let a = Asset::import(&bytes, f, 1_000_000).unwrap();
+        let (_, input) = read_with_gltf(&bytes);
+        let (_, output) = read_with_gltf(&a.export_rest(e).unwrap());
+        for (i, o) in input.iter().zip(&output) {
+            let Some(ni) = &i.normals else { continue };
+            let no = o.normals.as_ref().unwrap();
+            let dots: Vec<f32> = ni
+                .iter()
+                .zip(no)
+                .map(|(a, b)| {
+                    let la = a.iter().map(|c| c * c).sum::<f32>().sqrt();
+                    (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / la
+                })
+                .collect();
+            let mean = dots.iter().sum::<f32>() / dots.len() as f32;
+            if name.starts_with("Box") || name.starts_with("RiggedSimple") {
+                // Flat-shaded: every stored normal is reproduced (a smooth
+                // welded normal would be 55 degrees off at a cube corner).
+                let worst = dots.iter().cloned().fold(1.0f32, f32::min);
+                assert!(worst > 0.999, "{name}: worst cos {worst}");
+            } else {
+                assert!(mean > 0.98, "{name}: mean cos {mean}");
+            }
+        }
+    }
+}
+
+#[test]
 fn round_trip_keeps_topology_and_positions() {
     for (name, bytes, f, e) in model_files() {
         let a = Asset::import(&bytes, f, 1_000_000).unwrap();
@@ -353,6 +383,70 @@ fn materials_images_skins_and_attributes_survive() {
             }
         }
     }
+}
+
+/// The encoded bytes of every image (data URI or bufferView).
+fn image_bytes(file: &[u8]) -> Vec<(Option<String>, Vec<u8>)> {
+    let (json, _) = read_with_gltf(file);
+    let bin: Vec<u8> = if file.starts_with(b"glTF") {
+        gltf::binary::Glb::from_slice(file)
+            .unwrap()
+            .bin
+            .unwrap()
+            .into_owned()
+    } else {
+        let uri = json["buffers"][0]["uri"].as_str().unwrap();
+        base64::engine::general_purpose::STANDARD
+            .decode(uri.split_once(";base64,").unwrap().1)
+            .unwrap()
+    };
+    json["images"]
+        .as_array()
+        .map(|imgs| {
+            imgs.iter()
+                .map(|img| {
+                    if let Some(uri) = img["uri"].as_str() {
+                        let (head, b64) = uri.split_once(";base64,").unwrap();
+                        let mime = head.strip_prefix("data:").map(str::to_string);
+                        let bytes = base64::engine::general_purpose::STANDARD
+                            .decode(b64)
+                            .unwrap();
+                        (img["mimeType"].as_str().map(str::to_string).or(mime), bytes)
+                    } else {
+                        let view =
+                            &json["bufferViews"][img["bufferView"].as_u64().unwrap() as usize];
+                        let off = view["byteOffset"].as_u64().unwrap_or(0) as usize;
+                        let len = view["byteLength"].as_u64().unwrap() as usize;
+                        (
+                            img["mimeType"].as_str().map(str::to_string),
+                            bin[off..off + len].to_vec(),
+                        )
+                    }
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn images_survive_a_change_of_container() {
+    let mut seen = 0;
+    for (name, bytes, f, _) in model_files() {
+        let a = Asset::import(&bytes, f, 1_000_000).unwrap();
+        let before = image_bytes(&bytes);
+        seen += before.len();
+        for e in [ExportFormat::Glb, ExportFormat::Gltf] {
+            let out = a.export_rest(e).unwrap();
+            assert_eq!(image_bytes(&out), before, "{name} -> {e:?}");
+            if e == ExportFormat::Glb {
+                let (json, _) = read_with_gltf(&out);
+                for img in json["images"].as_array().into_iter().flatten() {
+                    assert!(img.get("uri").is_none(), "{name}: data URI left in a GLB");
+                }
+            }
+        }
+    }
+    assert!(seen >= 4, "BoxTextured and Duck carry images");
 }
 
 /// A closure returning the raw element bytes of an accessor (dense part).
@@ -756,7 +850,11 @@ fn khronos_validator_and_three_js_accept_every_export() {
             }
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
+    if std::env::var_os("DEFORMD_KEEP_EXPORTS").is_none() {
+        std::fs::remove_dir_all(&dir).ok();
+    } else {
+        eprintln!("exports kept in {}", dir.display());
+    }
 }
 
 #[test]

@@ -179,7 +179,28 @@ pub(crate) struct PrimInstance {
     pub identity: bool,
     /// #G glTF vertex of this primitive -> welded solver vertex.
     pub to_welded: Vec<u32>,
+    /// #G glTF vertex -> normal group (see [`NormalGroups`]); empty when the
+    /// groups are the welded vertices themselves (then `to_welded` is used).
+    pub to_group: Vec<u32>,
 }
+
+/// Smoothing groups for exported normals: welded vertices split where the
+/// *input* normals had a crease (twins whose stored normals differ by more
+/// than [`CREASE_COS`]), so hard edges stay hard (Box, Duck's beak) while UV
+/// seams with one normal stay smooth. Normals are the area-weighted
+/// [`vertex_normals`] of the "group mesh": one vertex per group at its welded
+/// position, the glTF triangles over groups.
+#[derive(Debug, Clone)]
+pub(crate) struct NormalGroups {
+    /// #N group -> welded vertex.
+    pub to_welded: Vec<u32>,
+    /// #T' triangles over groups (collapsed ones dropped).
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// Two stored normals of one welded vertex belong to the same smoothing
+/// group when their cosine is at least this (about 8 degrees).
+const CREASE_COS: f32 = 0.99;
 
 impl PrimInstance {
     /// World -> local for a point.
@@ -218,6 +239,8 @@ pub struct Asset {
     prims: Vec<PrimInstance>,
     mesh: TriMesh,
     degenerate: usize,
+    /// None: one smoothing group per welded vertex.
+    groups: Option<NormalGroups>,
 }
 
 impl Asset {
@@ -252,6 +275,7 @@ impl Asset {
             prims,
             mesh,
             degenerate,
+            groups: None,
         }
     }
 
@@ -351,6 +375,7 @@ impl Asset {
             prims: vec![identity_instance(to_welded)],
             mesh,
             degenerate,
+            groups: None,
         })
     }
 
@@ -361,13 +386,45 @@ impl Asset {
         let welded = weld_by_transform(&prims);
         let mut instances = Vec::with_capacity(prims.len());
         let mut triangles = Vec::new();
+        // Smoothing groups: per welded vertex, the stored normals seen so far.
+        let mut clusters: Vec<Vec<(Option<[f32; 3]>, u32)>> =
+            vec![Vec::new(); welded.positions.len()];
+        let mut group_to_welded = Vec::new();
+        let mut group_triangles = Vec::new();
         let mut base = 0usize;
         for p in prims {
             let n = p.local_positions.len();
             let map = welded.original_to_welded[base..base + n].to_vec();
-            triangles.extend(p.triangles.iter().map(|t| t.map(|v| map[v as usize])));
+            let mut to_group = Vec::with_capacity(n);
+            for (k, &w) in map.iter().enumerate() {
+                let normal = p.local_normals.as_ref().and_then(|ns| unit(ns[k]));
+                let slot = &mut clusters[w as usize];
+                let found = slot.iter().find(|(c, _)| match (c, &normal) {
+                    (None, None) => true,
+                    (Some(a), Some(b)) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= CREASE_COS,
+                    _ => false,
+                });
+                let g = match found {
+                    Some(&(_, g)) => g,
+                    None => {
+                        group_to_welded.push(w);
+                        let g = (group_to_welded.len() - 1) as u32;
+                        slot.push((normal, g));
+                        g
+                    }
+                };
+                to_group.push(g);
+            }
+            for t in &p.triangles {
+                let wt = t.map(|v| map[v as usize]);
+                triangles.push(wt);
+                if wt[0] != wt[1] && wt[1] != wt[2] && wt[0] != wt[2] {
+                    group_triangles.push(t.map(|v| to_group[v as usize]));
+                }
+            }
             let mut inst = p.instance;
             inst.to_welded = map;
+            inst.to_group = to_group;
             instances.push(inst);
             base += n;
         }
@@ -378,6 +435,10 @@ impl Asset {
             prims: instances,
             mesh,
             degenerate,
+            groups: Some(NormalGroups {
+                to_welded: group_to_welded,
+                triangles: group_triangles,
+            }),
         })
     }
 
@@ -411,7 +472,14 @@ impl Asset {
                 got: positions.len(),
             });
         }
-        let normals = vertex_normals(positions, &self.mesh.triangles);
+        let normals = match &self.groups {
+            None => vertex_normals(positions, &self.mesh.triangles),
+            Some(g) => {
+                let at: Vec<[f64; 3]> =
+                    g.to_welded.iter().map(|&w| positions[w as usize]).collect();
+                vertex_normals(&at, &g.triangles)
+            }
+        };
         gltf_export::write(&self.doc, &self.prims, positions, &normals, format)
     }
 
@@ -473,7 +541,14 @@ fn identity_instance(to_welded: Vec<u32>) -> PrimInstance {
         world_inv: Matrix4::identity(),
         identity: true,
         to_welded,
+        to_group: Vec::new(),
     }
+}
+
+/// `v` scaled to unit length, None when zero or not finite.
+fn unit(v: [f32; 3]) -> Option<[f32; 3]> {
+    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    (len > 0.0 && len.is_finite()).then(|| v.map(|c| c / len))
 }
 
 /// Drop triangles with a repeated (welded) index; returns the validated mesh

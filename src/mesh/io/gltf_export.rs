@@ -28,9 +28,11 @@
 //!   shared by primitives under different nodes) also get a new accessor.
 //!
 //! Positions go back in each node's local space (inverse world matrix);
-//! normals are the welded mesh's area-weighted normals mapped to each glTF
-//! vertex (so a UV-seam vertex and its twin agree) and taken to local space
-//! with the transpose of the world matrix's linear part, renormalised.
+//! normals are area-weighted normals of the deformed welded mesh, split only
+//! where the input's stored normals had a crease (smoothing groups, see
+//! `asset::NormalGroups`: a UV-seam vertex and its twin agree, a flat-shaded
+//! box stays flat), taken to local space with the transpose of the world
+//! matrix's linear part and renormalised.
 //! A primitive without NORMAL gets one. POSITION always gets exact `min`/`max`
 //! computed from the f32 values written; NORMAL keeps `min`/`max` only when it
 //! had them (recomputed).
@@ -46,9 +48,11 @@
 //! other attributes shared) whose POSITION/NORMAL point to new accessors.
 //!
 //! Output: GLB (one BIN chunk holding buffer 0, via [`gltf::binary::Glb`])
-//! or `.gltf` with buffer 0 embedded as a base64 data URI. Images that were
-//! data URIs stay data URIs. Every appended bufferView starts on a 4-byte
-//! boundary.
+//! or `.gltf` with buffer 0 embedded as a base64 data URI. In GLB output,
+//! images given as data URIs move into the BIN chunk (a bufferView plus
+//! `mimeType`: a data URI inside a GLB draws the validator warning
+//! DATA_URI_GLB); in `.gltf` output images stay as they were (data URI or
+//! bufferView). Every appended bufferView starts on a 4-byte boundary.
 
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -507,6 +511,34 @@ impl Writer {
         (!clash).then_some(Layout { start, stride })
     }
 
+    /// A sparse accessor made dense in place: give its bufferView the
+    /// vertex-attribute target when nothing else lives in that view (a base
+    /// view of a sparse accessor often has none).
+    fn mark_vertex_view(&mut self, a: usize) {
+        let Some(v) = self
+            .json
+            .get("accessors")
+            .and_then(|x| x.get(a))
+            .and_then(|acc| get_usize(acc, "bufferView"))
+        else {
+            return;
+        };
+        let alone = self
+            .footprints
+            .iter()
+            .all(|f| f.view != v || f.owner == Some(a));
+        if let Some(view) = self
+            .json
+            .get_mut("bufferViews")
+            .and_then(|x| x.get_mut(v))
+            .and_then(Value::as_object_mut)
+        {
+            if alone && !view.contains_key("target") {
+                view.insert("target".into(), json!(ARRAY_BUFFER));
+            }
+        }
+    }
+
     /// Append `data` as a new tightly packed bufferView; returns its index.
     fn append_view(&mut self, data: &[[f32; 3]]) -> Result<usize, ExportError> {
         let off = push_bytes(&mut self.bin, bytemuck::cast_slice(data));
@@ -549,8 +581,11 @@ impl Writer {
                             self.bin[at..at + 12].copy_from_slice(bytemuck::cast_slice(v));
                         }
                         let acc = self.accessor_mut(a)?;
-                        acc.remove("sparse");
+                        let was_sparse = acc.remove("sparse").is_some();
                         update_bounds(acc, data, with_bounds);
+                        if was_sparse {
+                            self.mark_vertex_view(a);
+                        }
                     } else {
                         let v = self.append_view(data)?;
                         let acc = self.accessor_mut(a)?;
@@ -594,8 +629,10 @@ fn update_bounds(acc: &mut Map<String, Value>, data: &[[f32; 3]], force: bool) {
     }
 }
 
-/// Write `doc` with new geometry. `positions` and `normals` are #W by 3
-/// world-space solver positions and unit normals.
+/// Write `doc` with new geometry: `positions` are the #W by 3 world-space
+/// solver positions, `normals` the world-space unit normals, indexed by
+/// normal group (`PrimInstance::to_group`) or, when a primitive has no
+/// groups, by welded vertex.
 pub(crate) fn write(
     doc: &Document,
     prims: &[PrimInstance],
@@ -607,9 +644,10 @@ pub(crate) fn write(
     for p in prims {
         let mut local_pos = Vec::with_capacity(p.to_welded.len());
         let mut local_nrm = Vec::with_capacity(p.to_welded.len());
-        for &s in &p.to_welded {
+        for (k, &s) in p.to_welded.iter().enumerate() {
             let s = s as usize;
-            let (Some(x), Some(n)) = (positions.get(s), normals.get(s)) else {
+            let g = p.to_group.get(k).map_or(s, |&g| g as usize);
+            let (Some(x), Some(n)) = (positions.get(s), normals.get(g)) else {
                 return Err(ExportError::WrongLength {
                     expected: s + 1,
                     got: positions.len().min(normals.len()),
@@ -638,8 +676,63 @@ pub(crate) fn write(
     serialize(w.json, w.bin, format)
 }
 
+/// GLB output: move images given as base64 data URIs into the BIN chunk
+/// (a bufferView plus `mimeType`), since data URIs in a GLB draw the
+/// validator warning DATA_URI_GLB. An image whose URI cannot be decoded is
+/// left as it is.
+fn embed_data_uri_images(json: &mut Value, bin: &mut Vec<u8>) -> Result<(), ExportError> {
+    let Some(images) = json.get("images").and_then(Value::as_array).cloned() else {
+        return Ok(());
+    };
+    for (i, img) in images.iter().enumerate() {
+        let Some(uri) = img.get("uri").and_then(Value::as_str) else {
+            continue;
+        };
+        let Some((head, payload)) = uri
+            .strip_prefix("data:")
+            .and_then(|u| u.split_once(";base64,"))
+        else {
+            continue;
+        };
+        let mime = img
+            .get("mimeType")
+            .and_then(Value::as_str)
+            .unwrap_or(head)
+            .to_string();
+        if mime.is_empty() {
+            continue;
+        }
+        let Ok(bytes) = base64::engine::general_purpose::STANDARD.decode(payload.trim()) else {
+            continue;
+        };
+        let off = push_bytes(bin, &bytes);
+        let views = json
+            .as_object_mut()
+            .ok_or_else(|| ExportError::Serialize("document root is not an object".into()))?
+            .entry("bufferViews")
+            .or_insert_with(|| Value::Array(Vec::new()))
+            .as_array_mut()
+            .ok_or_else(|| ExportError::Serialize("`bufferViews` is not an array".into()))?;
+        views.push(view_json(off, bytes.len(), None));
+        let view = views.len() - 1;
+        if let Some(o) = json["images"][i].as_object_mut() {
+            o.remove("uri");
+            o.insert("bufferView".into(), json!(view));
+            o.insert("mimeType".into(), json!(mime));
+        }
+    }
+    Ok(())
+}
+
 /// Final form: buffer 0 as the GLB BIN chunk or as a base64 data URI.
-fn serialize(mut json: Value, bin: Vec<u8>, format: ExportFormat) -> Result<Vec<u8>, ExportError> {
+fn serialize(
+    mut json: Value,
+    mut bin: Vec<u8>,
+    format: ExportFormat,
+) -> Result<Vec<u8>, ExportError> {
+    if format == ExportFormat::Glb {
+        embed_data_uri_images(&mut json, &mut bin)?;
+    }
     let has_buffer = json
         .get("buffers")
         .and_then(Value::as_array)

@@ -60,6 +60,8 @@ pub(crate) struct ImportedPrim {
     pub instance: PrimInstance,
     /// #G by 3 local-space positions (sparse substitutions applied).
     pub local_positions: Vec<[f32; 3]>,
+    /// #G by 3 local-space normals as stored, when the primitive has NORMAL.
+    pub local_normals: Option<Vec<[f32; 3]>>,
     /// #T by 3 indices into `local_positions`.
     pub triangles: Vec<[u32; 3]>,
 }
@@ -447,7 +449,8 @@ fn read_scene(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Vec<ImportedP
             .get(mesh_index)
             .ok_or_else(|| gltf_err(format!("node {node} names missing mesh {mesh_index}")))?;
         for prim in mesh.primitives() {
-            let (local_positions, triangles) = read_primitive(&prim, mesh_index, buffers)?;
+            let (local_positions, local_normals, triangles) =
+                read_primitive(&prim, mesh_index, buffers)?;
             out.push(ImportedPrim {
                 instance: PrimInstance {
                     node,
@@ -458,8 +461,10 @@ fn read_scene(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Vec<ImportedP
                     world_inv,
                     identity,
                     to_welded: Vec::new(),
+                    to_group: Vec::new(),
                 },
                 local_positions,
+                local_normals,
                 triangles,
             });
         }
@@ -467,7 +472,7 @@ fn read_scene(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Vec<ImportedP
     Ok(out)
 }
 
-type PrimData = (Vec<[f32; 3]>, Vec<[u32; 3]>);
+type PrimData = (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>, Vec<[u32; 3]>);
 
 /// Positions (#G by 3) and triangles of one primitive.
 fn read_primitive(
@@ -529,6 +534,13 @@ fn read_primitive(
         return Err(gltf_err(format!("{at} POSITION {v} is not finite")));
     }
     let n = positions.len();
+    let normals: Option<Vec<[f32; 3]>> = match reader.read_normals() {
+        Some(it) => {
+            let v: Vec<[f32; 3]> = it.collect();
+            (v.len() == n).then_some(v)
+        }
+        None => None,
+    };
     if n > u32::MAX as usize {
         return Err(gltf_err(format!("{at} has too many vertices")));
     }
@@ -556,7 +568,7 @@ fn read_primitive(
         None => (0..n as u32).collect(),
     };
     let triangles = triangulate(mode, &indices);
-    Ok((positions, triangles))
+    Ok((positions, normals, triangles))
 }
 
 /// Triangles of a TRIANGLES / TRIANGLE_STRIP / TRIANGLE_FAN index list
