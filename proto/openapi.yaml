@@ -96,6 +96,8 @@ paths:
                 $ref: "#/components/schemas/TemplateList"
         "401":
           $ref: "#/components/responses/Unauthorized"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
     post:
       operationId: uploadTemplate
       tags: ["templates"]
@@ -161,16 +163,12 @@ paths:
           $ref: "#/components/responses/BadRequest"
         "401":
           $ref: "#/components/responses/Unauthorized"
-        "409":
-          $ref: "#/components/responses/Conflict"
         "413":
           $ref: "#/components/responses/PayloadTooLarge"
         "415":
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           $ref: "#/components/responses/UnprocessableContent"
-        "429":
-          $ref: "#/components/responses/TooManyRequests"
         "503":
           $ref: "#/components/responses/ServiceUnavailable"
   /v1/templates/{id}:
@@ -194,6 +192,8 @@ paths:
           $ref: "#/components/responses/NotFound"
         "406":
           $ref: "#/components/responses/NotAcceptable"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
     delete:
       operationId: deleteTemplate
       tags: ["templates"]
@@ -209,6 +209,8 @@ paths:
           $ref: "#/components/responses/NotFound"
         "409":
           $ref: "#/components/responses/Conflict"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
   /v1/sessions:
     post:
       operationId: createSession
@@ -242,6 +244,8 @@ paths:
               $ref: "#/components/headers/Location"
             ETag:
               $ref: "#/components/headers/ETag"
+            Deformd-Revision:
+              $ref: "#/components/headers/Revision"
           content:
             application/json:
               schema:
@@ -292,6 +296,8 @@ paths:
           headers:
             ETag:
               $ref: "#/components/headers/ETag"
+            Deformd-Revision:
+              $ref: "#/components/headers/Revision"
           content:
             application/json:
               schema:
@@ -300,6 +306,8 @@ paths:
           $ref: "#/components/responses/Unauthorized"
         "404":
           $ref: "#/components/responses/NotFound"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
     delete:
       operationId: deleteSession
       tags: ["sessions"]
@@ -311,6 +319,8 @@ paths:
           $ref: "#/components/responses/Unauthorized"
         "404":
           $ref: "#/components/responses/NotFound"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
   /v1/sessions/{id}/mesh:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -320,9 +330,17 @@ paths:
       summary: The current deformed mesh
       parameters:
         - $ref: "#/components/parameters/Format"
+        - $ref: "#/components/parameters/IfNoneMatch"
       responses:
         "200":
           $ref: "#/components/responses/Mesh"
+        "304":
+          description: '`If-None-Match` names the current revision: the copy the client holds is current.'
+          headers:
+            ETag:
+              $ref: "#/components/headers/ETag"
+            Deformd-Revision:
+              $ref: "#/components/headers/Revision"
         "400":
           $ref: "#/components/responses/BadRequest"
         "401":
@@ -331,6 +349,8 @@ paths:
           $ref: "#/components/responses/NotFound"
         "406":
           $ref: "#/components/responses/NotAcceptable"
+        "503":
+          $ref: "#/components/responses/ServiceUnavailable"
   /v1/sessions/{id}/handles:
     parameters:
       - $ref: "#/components/parameters/SessionId"
@@ -389,8 +409,6 @@ paths:
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           $ref: "#/components/responses/UnprocessableContent"
-        "429":
-          $ref: "#/components/responses/TooManyRequests"
         "503":
           $ref: "#/components/responses/ServiceUnavailable"
   /v1/sessions/{id}/align:
@@ -436,8 +454,6 @@ paths:
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           $ref: "#/components/responses/UnprocessableContent"
-        "429":
-          $ref: "#/components/responses/TooManyRequests"
         "501":
           $ref: "#/components/responses/NotImplemented"
         "503":
@@ -488,8 +504,6 @@ paths:
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           $ref: "#/components/responses/UnprocessableContent"
-        "429":
-          $ref: "#/components/responses/TooManyRequests"
         "501":
           $ref: "#/components/responses/NotImplemented"
         "503":
@@ -548,9 +562,25 @@ components:
       examples:
         revision:
           value: '"0"'
+    IfNoneMatch:
+      name: If-None-Match
+      in: header
+      required: false
+      description: 'Entity tags the client holds (`"3"`, `W/"3"`, `*`): the current one answers 304 without a body.'
+      schema:
+        type: string
   headers:
     ETag:
-      description: The session's revision as a strong entity tag, `"<revision>"`.
+      description: The revision as a strong entity tag, `"<revision>"` (a session's revision; 0 for a template at rest).
+      schema:
+        type: string
+    Revision:
+      description: The session's revision as a bare integer (the same number as the ETag).
+      schema:
+        type: integer
+        minimum: 0
+    WWWAuthenticate:
+      description: '`Bearer realm="deformd"`'
       schema:
         type: string
     Location:
@@ -558,7 +588,7 @@ components:
       schema:
         type: string
     ServerTiming:
-      description: '`solve;dur=MS`, `encode;dur=MS`, and `factorize;dur=MS` when the request refactorized.'
+      description: 'Milliseconds per phase: `wait;dur=MS`, `factorize;dur=MS` (only when the request refactorized), `solve;dur=MS`, `encode;dur=MS`, `persist;dur=MS`.'
       schema:
         type: string
     RetryAfter:
@@ -575,6 +605,8 @@ components:
       headers:
         ETag:
           $ref: "#/components/headers/ETag"
+        Deformd-Revision:
+          $ref: "#/components/headers/Revision"
         Server-Timing:
           $ref: "#/components/headers/ServerTiming"
       content:
@@ -589,6 +621,11 @@ components:
             $ref: "#/components/schemas/MeshJson"
     TemplateMesh:
       description: The template at rest, negotiated like a session's mesh.
+      headers:
+        ETag:
+          $ref: "#/components/headers/ETag"
+        Server-Timing:
+          $ref: "#/components/headers/ServerTiming"
       content:
         model/gltf-binary:
           schema:
@@ -600,13 +637,16 @@ components:
           schema:
             $ref: "#/components/schemas/TemplateMeshJson"
     BadRequest:
-      description: Malformed body (not JSON, wrong JSON types) or a malformed parameter.
+      description: Malformed body (not JSON, wrong JSON types, an unreadable mesh file) or a malformed parameter (`format`, `If-Match`).
       content:
         application/problem+json:
           schema:
             $ref: "#/components/schemas/Problem"
     Unauthorized:
       description: Authentication is configured and the bearer token is missing or wrong.
+      headers:
+        WWW-Authenticate:
+          $ref: "#/components/headers/WWWAuthenticate"
       content:
         application/problem+json:
           schema:
@@ -660,7 +700,7 @@ components:
           schema:
             $ref: "#/components/schemas/Problem"
     TooManyRequests:
-      description: Over a capacity limit (sessions or factorization memory).
+      description: Too many open sessions (`sessions.max`).
       headers:
         Retry-After:
           $ref: "#/components/headers/RetryAfter"
@@ -669,7 +709,7 @@ components:
           schema:
             $ref: "#/components/schemas/Problem"
     ServiceUnavailable:
-      description: Starting, draining, or every CPU worker busy.
+      description: Starting, draining, every CPU worker busy, the factorization memory budget used up, or the request ran out of time (and changed nothing).
       headers:
         Retry-After:
           $ref: "#/components/headers/RetryAfter"
@@ -765,7 +805,7 @@ components:
     TemplateMeshJson:
       description: The template's solver mesh.
       type: object
-      required: ["positions", "triangles"]
+      required: ["template", "positions", "triangles"]
       properties:
         template:
           type: string
@@ -923,7 +963,7 @@ components:
             - required: ["positions"]
     HandleSummary:
       type: object
-      required: ["vertices", "target"]
+      required: ["name", "vertices", "target"]
       properties:
         name:
           type: ["string", "null"]
@@ -1121,7 +1161,7 @@ components:
         detail:
           type: string
         field:
-          description: a JSON pointer (RFC 6901) into the request body at fault
+          description: a JSON pointer (RFC 6901) into the request body at fault, or the name of the header or query parameter at fault (`If-Match`, `format`)
           type: string
         index:
           description: the vertex, handle or stroke index at fault
