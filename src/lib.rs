@@ -25,4 +25,4 @@ pub mod deform;
 pub mod mesh;
 pub mod session;
 
-
+pub use api::app;

@@ -1,0 +1,495 @@
+//! Typed parsing of JSON request bodies into [`crate::session::spec`]
+//! commands, by hand over a `serde_json::Value` so that every refusal names
+//! the JSON pointer at fault (`/handles/2/transform/15`).
+//!
+//! Valid JSON that is not a valid request (unknown or missing field, wrong
+//! type, bad value) is a 422, as API.md says; only unparsable JSON is a 400.
+
+use serde_json::{Map, Value};
+
+use super::error::ApiError;
+use crate::deform::{Method, Params, Weights};
+use crate::session::{HandleSpec, HandlesSpec, Selector, SessionSpec, Target};
+
+type Obj = Map<String, Value>;
+
+fn wrong(at: &str, what: &str) -> ApiError {
+    ApiError::invalid("invalid-type", format!("{} must be {what}", name(at)), at)
+}
+
+fn name(at: &str) -> String {
+    if at.is_empty() {
+        "the body".to_string()
+    } else {
+        at.to_string()
+    }
+}
+
+fn object<'a>(v: &'a Value, at: &str) -> Result<&'a Obj, ApiError> {
+    v.as_object().ok_or_else(|| wrong(at, "an object"))
+}
+
+fn only_keys(o: &Obj, allowed: &[&str], at: &str) -> Result<(), ApiError> {
+    match o.keys().find(|k| !allowed.contains(&k.as_str())) {
+        Some(k) => Err(ApiError::invalid(
+            "unknown-field",
+            format!(
+                "unknown field {k:?}; expected one of {}",
+                allowed.join(", ")
+            ),
+            format!("{at}/{}", escape(k)),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// RFC 6901 escaping of one pointer segment.
+fn escape(k: &str) -> String {
+    k.replace('~', "~0").replace('/', "~1")
+}
+
+fn present<'a>(o: &'a Obj, key: &str) -> Option<&'a Value> {
+    o.get(key).filter(|v| !v.is_null())
+}
+
+fn number(v: &Value, at: &str) -> Result<f64, ApiError> {
+    let x = v.as_f64().ok_or_else(|| wrong(at, "a number"))?;
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(ApiError::invalid(
+            "non-finite",
+            format!("{at} is not finite"),
+            at,
+        ))
+    }
+}
+
+fn vec3(v: &Value, at: &str) -> Result<[f64; 3], ApiError> {
+    let a = v
+        .as_array()
+        .filter(|a| a.len() == 3)
+        .ok_or_else(|| wrong(at, "an array of 3 numbers"))?;
+    Ok([
+        number(&a[0], &format!("{at}/0"))?,
+        number(&a[1], &format!("{at}/1"))?,
+        number(&a[2], &format!("{at}/2"))?,
+    ])
+}
+
+fn count(v: &Value, at: &str) -> Result<usize, ApiError> {
+    v.as_u64()
+        .and_then(|n| usize::try_from(n).ok())
+        .ok_or_else(|| wrong(at, "a non-negative integer"))
+}
+
+fn string<'a>(v: &'a Value, at: &str) -> Result<&'a str, ApiError> {
+    v.as_str().ok_or_else(|| wrong(at, "a string"))
+}
+
+/// Parse a selector from the selector keys of `o` (which may hold other keys).
+fn selector_in(o: &Obj, at: &str) -> Result<Selector, ApiError> {
+    let forms: Vec<&str> = ["vertices", "sphere", "box"]
+        .into_iter()
+        .filter(|k| present(o, k).is_some())
+        .collect();
+    let form = match forms.as_slice() {
+        [one] => *one,
+        [] => {
+            return Err(ApiError::invalid(
+                "missing-selector",
+                "a selector is needed: one of vertices, sphere, box",
+                at,
+            ))
+        }
+        _ => {
+            return Err(ApiError::invalid(
+                "ambiguous-selector",
+                format!(
+                    "exactly one selector is allowed, got {}",
+                    forms.join(" and ")
+                ),
+                at,
+            ))
+        }
+    };
+    let v = &o[form];
+    let here = format!("{at}/{form}");
+    Ok(match form {
+        "vertices" => {
+            let a = v
+                .as_array()
+                .ok_or_else(|| wrong(&here, "an array of vertex indices"))?;
+            let mut out = Vec::with_capacity(a.len());
+            for (j, x) in a.iter().enumerate() {
+                let p = format!("{here}/{j}");
+                let i = x
+                    .as_u64()
+                    .ok_or_else(|| wrong(&p, "a non-negative integer"))?;
+                match u32::try_from(i) {
+                    Ok(i) => out.push(i),
+                    Err(_) => {
+                        return Err(ApiError::invalid(
+                            "index-out-of-range",
+                            format!("vertex index {i} is out of range"),
+                            p,
+                        )
+                        .index(i))
+                    }
+                }
+            }
+            Selector::Vertices(out)
+        }
+        "sphere" => {
+            let s = object(v, &here)?;
+            only_keys(s, &["center", "radius"], &here)?;
+            let center = vec3(
+                s.get("center").ok_or_else(|| missing(&here, "center"))?,
+                &format!("{here}/center"),
+            )?;
+            let rp = format!("{here}/radius");
+            let radius = number(
+                s.get("radius").ok_or_else(|| missing(&here, "radius"))?,
+                &rp,
+            )?;
+            if radius < 0.0 {
+                return Err(ApiError::invalid(
+                    "invalid-value",
+                    "radius must be >= 0",
+                    rp,
+                ));
+            }
+            Selector::Sphere { center, radius }
+        }
+        _ => {
+            let b = object(v, &here)?;
+            only_keys(b, &["min", "max"], &here)?;
+            let min = vec3(
+                b.get("min").ok_or_else(|| missing(&here, "min"))?,
+                &format!("{here}/min"),
+            )?;
+            let max = vec3(
+                b.get("max").ok_or_else(|| missing(&here, "max"))?,
+                &format!("{here}/max"),
+            )?;
+            Selector::Box { min, max }
+        }
+    })
+}
+
+fn missing(at: &str, key: &str) -> ApiError {
+    ApiError::invalid(
+        "missing-field",
+        format!("{key} is required"),
+        format!("{at}/{key}"),
+    )
+}
+
+/// A standalone selector (`anchors`, `roi`).
+fn selector(v: &Value, at: &str) -> Result<Selector, ApiError> {
+    let o = object(v, at)?;
+    only_keys(o, &["vertices", "sphere", "box"], at)?;
+    selector_in(o, at)
+}
+
+/// `POST /v1/sessions` body (API.md `SessionCreate`).
+pub fn session_create(v: &Value) -> Result<SessionSpec, ApiError> {
+    let o = object(v, "")?;
+    only_keys(
+        o,
+        &[
+            "template",
+            "method",
+            "weights",
+            "iterations",
+            "tolerance",
+            "anchors",
+            "roi",
+        ],
+        "",
+    )?;
+    let template = string(
+        o.get("template").ok_or_else(|| missing("", "template"))?,
+        "/template",
+    )?
+    .to_string();
+    let defaults = Params::default();
+    let method = match present(o, "method") {
+        None => defaults.method,
+        Some(m) => match string(m, "/method")? {
+            "arap" => Method::Arap,
+            "laplacian" => Method::Laplacian,
+            "lse" => Method::Lse,
+            "gradient" => {
+                return Err(ApiError::invalid(
+                    "method-not-implemented",
+                    "method \"gradient\" is part of the contract but not implemented in this release; use arap, lse or laplacian",
+                    "/method",
+                ))
+            }
+            other => {
+                return Err(ApiError::invalid(
+                    "invalid-value",
+                    format!("unknown method {other:?}; expected arap, laplacian, lse or gradient"),
+                    "/method",
+                ))
+            }
+        },
+    };
+    let weights = match present(o, "weights") {
+        None => defaults.weights,
+        Some(w) => match string(w, "/weights")? {
+            "cotangent" => Weights::Cotangent,
+            "uniform" => Weights::Uniform,
+            other => {
+                return Err(ApiError::invalid(
+                    "invalid-value",
+                    format!("unknown weights {other:?}; expected cotangent or uniform"),
+                    "/weights",
+                ))
+            }
+        },
+    };
+    let iterations = match present(o, "iterations") {
+        None => defaults.iterations,
+        Some(i) => count(i, "/iterations")?,
+    };
+    let tolerance = match present(o, "tolerance") {
+        None => defaults.tolerance,
+        Some(t) => {
+            let t = number(t, "/tolerance")?;
+            if t < 0.0 {
+                return Err(ApiError::invalid(
+                    "invalid-value",
+                    "tolerance must be >= 0",
+                    "/tolerance",
+                ));
+            }
+            t
+        }
+    };
+    let anchors = present(o, "anchors")
+        .map(|a| selector(a, "/anchors"))
+        .transpose()?;
+    let roi = present(o, "roi").map(|r| selector(r, "/roi")).transpose()?;
+    Ok(SessionSpec {
+        template,
+        method,
+        weights,
+        iterations,
+        tolerance,
+        anchors,
+        roi,
+    })
+}
+
+/// `PUT /v1/sessions/{id}/handles` body (API.md `HandlesUpdate`).
+pub fn handles_update(v: &Value) -> Result<HandlesSpec, ApiError> {
+    let o = object(v, "")?;
+    only_keys(o, &["handles", "weight"], "")?;
+    let list = o
+        .get("handles")
+        .ok_or_else(|| missing("", "handles"))?
+        .as_array()
+        .ok_or_else(|| wrong("/handles", "an array of handles"))?;
+    let weight = match present(o, "weight") {
+        None => None,
+        Some(w) => {
+            let w = number(w, "/weight")?;
+            if w <= 0.0 {
+                return Err(ApiError::invalid(
+                    "invalid-value",
+                    "weight must be > 0 (or null for hard constraints)",
+                    "/weight",
+                ));
+            }
+            Some(w)
+        }
+    };
+    let mut handles = Vec::with_capacity(list.len());
+    for (i, h) in list.iter().enumerate() {
+        handles.push(handle(h, &format!("/handles/{i}"))?);
+    }
+    Ok(HandlesSpec { handles, weight })
+}
+
+fn handle(v: &Value, at: &str) -> Result<HandleSpec, ApiError> {
+    let o = object(v, at)?;
+    only_keys(
+        o,
+        &[
+            "name",
+            "vertices",
+            "sphere",
+            "box",
+            "translation",
+            "transform",
+            "positions",
+        ],
+        at,
+    )?;
+    let name = present(o, "name")
+        .map(|n| string(n, &format!("{at}/name")).map(str::to_string))
+        .transpose()?;
+    let selector = selector_in(o, at)?;
+    let targets: Vec<&str> = ["translation", "transform", "positions"]
+        .into_iter()
+        .filter(|k| present(o, k).is_some())
+        .collect();
+    let target = match targets.as_slice() {
+        ["translation"] => {
+            Target::Translation(vec3(&o["translation"], &format!("{at}/translation"))?)
+        }
+        ["transform"] => {
+            let here = format!("{at}/transform");
+            let a = o["transform"]
+                .as_array()
+                .filter(|a| a.len() == 16)
+                .ok_or_else(|| wrong(&here, "an array of 16 numbers (column-major 4x4)"))?;
+            let mut m = [0.0; 16];
+            for (k, x) in a.iter().enumerate() {
+                m[k] = number(x, &format!("{here}/{k}"))?;
+            }
+            Target::Transform(m)
+        }
+        ["positions"] => {
+            let here = format!("{at}/positions");
+            let a = o["positions"]
+                .as_array()
+                .ok_or_else(|| wrong(&here, "an array of [x, y, z] positions"))?;
+            let mut p = Vec::with_capacity(a.len());
+            for (k, x) in a.iter().enumerate() {
+                p.push(vec3(x, &format!("{here}/{k}"))?);
+            }
+            Target::Positions(p)
+        }
+        [] => {
+            return Err(ApiError::invalid(
+                "missing-target",
+                "a handle needs one target: translation, transform or positions",
+                at,
+            ))
+        }
+        _ => {
+            return Err(ApiError::invalid(
+                "ambiguous-target",
+                format!(
+                    "exactly one target is allowed, got {}",
+                    targets.join(" and ")
+                ),
+                at,
+            ))
+        }
+    };
+    Ok(HandleSpec {
+        name,
+        selector,
+        target,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn field(e: ApiError) -> String {
+        assert_eq!(e.status.as_u16(), 422, "{e:?}");
+        e.field.unwrap_or_default()
+    }
+
+    #[test]
+    fn session_create_defaults_and_errors() {
+        let s = session_create(&json!({"template": "bar"})).unwrap();
+        assert_eq!(s.method, Method::Arap);
+        assert_eq!(s.iterations, 10);
+        assert!(s.anchors.is_none());
+        let s = session_create(&json!({"template": "bar", "method": "lse", "anchors": {"box": {"min": [0,0,0], "max": [1,1,1]}}})).unwrap();
+        assert_eq!(s.method, Method::Lse);
+        assert!(matches!(s.anchors, Some(Selector::Box { .. })));
+        assert_eq!(
+            field(session_create(&json!({"template": "bar", "method": "gradient"})).unwrap_err()),
+            "/method"
+        );
+        assert_eq!(
+            field(session_create(&json!({"template": "bar", "metod": "lse"})).unwrap_err()),
+            "/metod"
+        );
+        assert_eq!(
+            field(session_create(&json!({"method": "lse"})).unwrap_err()),
+            "/template"
+        );
+        assert_eq!(
+            field(session_create(&json!({"template": 3})).unwrap_err()),
+            "/template"
+        );
+        assert_eq!(
+            field(session_create(&json!({"template": "bar", "iterations": -1})).unwrap_err()),
+            "/iterations"
+        );
+        assert_eq!(
+            field(
+                session_create(
+                    &json!({"template": "bar", "roi": {"sphere": {"center": [0,0], "radius": 1}}})
+                )
+                .unwrap_err()
+            ),
+            "/roi/sphere/center"
+        );
+        assert_eq!(field(session_create(&json!([])).unwrap_err()), "");
+    }
+
+    #[test]
+    fn handles_forms_and_pointers() {
+        let u = handles_update(&json!({"handles": [
+            {"name": "a", "vertices": [1, 2], "translation": [0, 0, 1]},
+            {"sphere": {"center": [0,0,0], "radius": 0.5}, "transform": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]},
+            {"box": {"min": [0,0,0], "max": [1,1,1]}, "positions": [[0,0,0]]}
+        ], "weight": 10})).unwrap();
+        assert_eq!(u.handles.len(), 3);
+        assert_eq!(u.weight, Some(10.0));
+        assert_eq!(u.handles[0].name.as_deref(), Some("a"));
+        assert!(handles_update(&json!({"handles": [], "weight": null}))
+            .unwrap()
+            .weight
+            .is_none());
+
+        let e = |v: Value| field(handles_update(&v).unwrap_err());
+        assert_eq!(
+            e(
+                json!({"handles": [{"vertices": [1], "translation": [0,0,1], "positions": [[0,0,0]]}]})
+            ),
+            "/handles/0"
+        );
+        assert_eq!(
+            e(json!({"handles": [{"translation": [0,0,1]}]})),
+            "/handles/0"
+        );
+        assert_eq!(
+            e(
+                json!({"handles": [{"vertices": [1], "sphere": {"center": [0,0,0], "radius": 1}, "translation": [0,0,1]}]})
+            ),
+            "/handles/0"
+        );
+        assert_eq!(
+            e(json!({"handles": [{"vertices": [1, -2], "translation": [0,0,1]}]})),
+            "/handles/0/vertices/1"
+        );
+        assert_eq!(
+            e(json!({"handles": [{"vertices": [1], "transform": [1,0,0]}]})),
+            "/handles/0/transform"
+        );
+        assert_eq!(
+            e(json!({"handles": [{"vertices": [1], "translation": [0,0,1], "colour": 1}]})),
+            "/handles/0/colour"
+        );
+        assert_eq!(e(json!({"handles": [], "weight": 0})), "/weight");
+        assert_eq!(e(json!({"handels": []})), "/handels");
+        let big = handles_update(
+            &json!({"handles": [{"vertices": [5000000000u64], "translation": [0,0,0]}]}),
+        )
+        .unwrap_err();
+        assert_eq!(big.kind, "index-out-of-range");
+        assert_eq!(big.index, Some(5_000_000_000));
+    }
+}

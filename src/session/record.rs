@@ -1,0 +1,171 @@
+//! What is persisted about a session and a template: everything needed to
+//! rebuild it after a restart, and nothing that can be recomputed (no
+//! operators, no factorization).
+
+use serde::{Deserialize, Serialize};
+
+use super::spec::ResolvedHandle;
+use crate::deform::{Method, Params, Weights};
+
+/// Format version of [`SessionRecord`]; bumped on incompatible changes.
+pub const RECORD_VERSION: u32 = 1;
+
+/// The durable state of one session.
+///
+/// Strokes and alignment (a later release) join as further optional fields;
+/// `#[serde(default)]` keeps older records readable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionRecord {
+    pub version: u32,
+    pub id: String,
+    pub template: String,
+    pub method: String,
+    pub weights: String,
+    pub iterations: usize,
+    pub tolerance: f64,
+    /// #A anchored solver vertices (the anchor selector, resolved at creation).
+    pub anchors: Vec<u32>,
+    /// The ROI selector resolved at creation; `None`: every vertex may move.
+    pub roi: Option<Vec<u32>>,
+    /// The current handle set, resolved to vertices and absolute targets.
+    pub handles: Vec<ResolvedHandle>,
+    /// `None`: hard handles; `Some(w)`: soft with weight w.
+    pub weight: Option<f64>,
+    pub revision: u64,
+    /// RFC 3339 (UTC).
+    pub created_at: String,
+    pub updated_at: String,
+    /// Figures of the last solve, answered again by `GET /mesh`.
+    #[serde(default)]
+    pub last: LastSolve,
+}
+
+/// What the last acknowledged solve reported.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LastSolve {
+    pub energy: Option<f64>,
+    pub max_constraint_error: f64,
+    pub iterations: usize,
+}
+
+/// An uploaded template: the raw file and how to read it again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TemplateMeta {
+    pub name: String,
+    /// The upload's Content-Type (re-detected on load, like the upload was).
+    pub content_type: Option<String>,
+    pub created_at: String,
+    /// Upload order, for listing.
+    pub seq: u64,
+}
+
+pub fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Laplacian => "laplacian",
+        Method::Lse => "lse",
+        Method::Arap => "arap",
+    }
+}
+
+pub fn weights_name(w: Weights) -> &'static str {
+    match w {
+        Weights::Cotangent => "cotangent",
+        Weights::Uniform => "uniform",
+    }
+}
+
+pub fn parse_method(s: &str) -> Option<Method> {
+    Some(match s {
+        "laplacian" => Method::Laplacian,
+        "lse" => Method::Lse,
+        "arap" => Method::Arap,
+        _ => return None,
+    })
+}
+
+pub fn parse_weights(s: &str) -> Option<Weights> {
+    Some(match s {
+        "cotangent" => Weights::Cotangent,
+        "uniform" => Weights::Uniform,
+        _ => return None,
+    })
+}
+
+impl SessionRecord {
+    /// The engine parameters; `None` when the record names an unknown method.
+    pub fn params(&self) -> Option<Params> {
+        Some(Params {
+            method: parse_method(&self.method)?,
+            weights: parse_weights(&self.weights)?,
+            iterations: self.iterations,
+            tolerance: self.tolerance,
+        })
+    }
+}
+
+/// Now as RFC 3339 with milliseconds (UTC).
+pub fn now_rfc3339() -> String {
+    humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
+}
+
+/// #V by 3 positions as little-endian f64 bytes (24 bytes per vertex).
+pub fn positions_to_bytes(p: &[[f64; 3]]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(p.len() * 24);
+    for c in p.iter().flatten() {
+        out.extend_from_slice(&c.to_le_bytes());
+    }
+    out
+}
+
+/// Inverse of [`positions_to_bytes`]; `None` when the length is not a
+/// multiple of 24 or a value is not finite.
+pub fn positions_from_bytes(b: &[u8]) -> Option<Vec<[f64; 3]>> {
+    if !b.len().is_multiple_of(24) {
+        return None;
+    }
+    let mut out = Vec::with_capacity(b.len() / 24);
+    for v in b.chunks_exact(24) {
+        let mut p = [0.0; 3];
+        for (d, c) in v.chunks_exact(8).enumerate() {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(c);
+            p[d] = f64::from_le_bytes(a);
+        }
+        if p.iter().any(|c| !c.is_finite()) {
+            return None;
+        }
+        out.push(p);
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn positions_round_trip_bit_exactly() {
+        let p = vec![[0.1, -2.5e-300, 3.0], [f64::MIN_POSITIVE, 1e300, -0.0]];
+        let back = positions_from_bytes(&positions_to_bytes(&p)).unwrap();
+        assert_eq!(
+            back.iter()
+                .flatten()
+                .map(|c| c.to_bits())
+                .collect::<Vec<_>>(),
+            p.iter().flatten().map(|c| c.to_bits()).collect::<Vec<_>>()
+        );
+        assert!(positions_from_bytes(&[0u8; 23]).is_none());
+        assert!(positions_from_bytes(&positions_to_bytes(&[[f64::NAN, 0.0, 0.0]])).is_none());
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for m in [Method::Laplacian, Method::Lse, Method::Arap] {
+            assert_eq!(parse_method(method_name(m)), Some(m));
+        }
+        for w in [Weights::Cotangent, Weights::Uniform] {
+            assert_eq!(parse_weights(weights_name(w)), Some(w));
+        }
+        assert_eq!(parse_method("gradient"), None);
+    }
+}

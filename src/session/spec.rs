@@ -1,0 +1,397 @@
+//! Typed commands (what a request asks for, before it meets a mesh) and their
+//! resolution against a template's rest positions into solver constraints.
+//!
+//! Selectors, targets and handles mirror API.md; every resolution error names
+//! the JSON pointer of the request part at fault (`/handles/0/vertices/3`), so
+//! the HTTP layer can answer a precise problem+json.
+
+use serde::{Deserialize, Serialize};
+
+use super::Error;
+use crate::deform::{Constraints, Method, Weights};
+
+/// A set of solver vertices (API.md "selector").
+#[derive(Debug, Clone, PartialEq)]
+pub enum Selector {
+    Vertices(Vec<u32>),
+    Sphere { center: [f64; 3], radius: f64 },
+    Box { min: [f64; 3], max: [f64; 3] },
+}
+
+/// Where the selected vertices go.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Target {
+    /// Rest positions + t.
+    Translation([f64; 3]),
+    /// Column-major 4×4 matrix applied to the rest positions (homogeneous).
+    Transform([f64; 16]),
+    /// Absolute positions, one per selected vertex, in selection order.
+    Positions(Vec<[f64; 3]>),
+}
+
+/// Which target form a handle was given with (kept in the record and shown in
+/// the session summary).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetKind {
+    Translation,
+    Transform,
+    Positions,
+}
+
+/// One handle of a [`HandlesSpec`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandleSpec {
+    pub name: Option<String>,
+    pub selector: Selector,
+    pub target: Target,
+}
+
+/// `PUT /handles`: the whole handle set; `weight` `None` = hard constraints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandlesSpec {
+    pub handles: Vec<HandleSpec>,
+    pub weight: Option<f64>,
+}
+
+/// `POST /sessions`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionSpec {
+    pub template: String,
+    pub method: Method,
+    pub weights: Weights,
+    pub iterations: usize,
+    pub tolerance: f64,
+    pub anchors: Option<Selector>,
+    pub roi: Option<Selector>,
+}
+
+/// A handle resolved to solver vertices and absolute targets: what a session
+/// record keeps (replaying it needs no selector and no rest geometry).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedHandle {
+    pub name: Option<String>,
+    pub target: TargetKind,
+    /// #H selected solver vertices, in selection order.
+    pub vertices: Vec<u32>,
+    /// #H by 3 absolute target positions.
+    pub targets: Vec<[f64; 3]>,
+}
+
+impl Selector {
+    /// The selected vertices of a mesh with `rest` positions (#V by 3):
+    /// `Vertices` in the given order, `Sphere`/`Box` in increasing index order.
+    /// `at` is the JSON pointer of the selector in the request.
+    pub fn resolve(&self, rest: &[[f64; 3]], at: &str) -> Result<Vec<u32>, Error> {
+        let n = rest.len();
+        let picked: Vec<u32> = match self {
+            Selector::Vertices(v) => {
+                if v.is_empty() {
+                    return Err(Error::invalid(
+                        "empty-selection",
+                        "the vertex list is empty",
+                        format!("{at}/vertices"),
+                    ));
+                }
+                if let Some((j, &i)) = v.iter().enumerate().find(|(_, &i)| i as usize >= n) {
+                    return Err(Error::IndexOutOfRange {
+                        index: i as u64,
+                        count: n,
+                        field: format!("{at}/vertices/{j}"),
+                    });
+                }
+                return Ok(v.clone());
+            }
+            Selector::Sphere { center, radius } => {
+                if !(radius.is_finite() && *radius >= 0.0) || center.iter().any(|c| !c.is_finite())
+                {
+                    return Err(Error::invalid(
+                        "invalid-value",
+                        "the sphere needs a finite center and a finite radius >= 0",
+                        format!("{at}/sphere"),
+                    ));
+                }
+                let r2 = radius * radius;
+                (0..n)
+                    .filter(|&i| {
+                        let p = rest[i];
+                        (p[0] - center[0]).powi(2)
+                            + (p[1] - center[1]).powi(2)
+                            + (p[2] - center[2]).powi(2)
+                            <= r2
+                    })
+                    .map(|i| i as u32)
+                    .collect()
+            }
+            Selector::Box { min, max } => {
+                if min.iter().chain(max).any(|c| !c.is_finite()) {
+                    return Err(Error::invalid(
+                        "non-finite",
+                        "box corners must be finite",
+                        format!("{at}/box"),
+                    ));
+                }
+                (0..n)
+                    .filter(|&i| (0..3).all(|d| min[d] <= rest[i][d] && rest[i][d] <= max[d]))
+                    .map(|i| i as u32)
+                    .collect()
+            }
+        };
+        if picked.is_empty() {
+            let part = match self {
+                Selector::Sphere { .. } => "sphere",
+                _ => "box",
+            };
+            return Err(Error::invalid(
+                "empty-selection",
+                format!("the {part} selects no vertex"),
+                format!("{at}/{part}"),
+            ));
+        }
+        Ok(picked)
+    }
+}
+
+impl Target {
+    pub fn kind(&self) -> TargetKind {
+        match self {
+            Target::Translation(_) => TargetKind::Translation,
+            Target::Transform(_) => TargetKind::Transform,
+            Target::Positions(_) => TargetKind::Positions,
+        }
+    }
+
+    /// #H by 3 absolute targets of the `selected` vertices. `at` is the JSON
+    /// pointer of the handle.
+    pub fn resolve(
+        &self,
+        rest: &[[f64; 3]],
+        selected: &[u32],
+        at: &str,
+    ) -> Result<Vec<[f64; 3]>, Error> {
+        let (out, part): (Vec<[f64; 3]>, &str) = match self {
+            Target::Translation(t) => (
+                selected
+                    .iter()
+                    .map(|&v| {
+                        let p = rest[v as usize];
+                        [p[0] + t[0], p[1] + t[1], p[2] + t[2]]
+                    })
+                    .collect(),
+                "translation",
+            ),
+            Target::Transform(m) => (
+                selected
+                    .iter()
+                    .map(|&v| apply_column_major(m, rest[v as usize]))
+                    .collect(),
+                "transform",
+            ),
+            Target::Positions(p) => {
+                if p.len() != selected.len() {
+                    return Err(Error::invalid(
+                        "positions-count",
+                        format!(
+                            "{} positions for {} selected vertices (one per selected vertex)",
+                            p.len(),
+                            selected.len()
+                        ),
+                        format!("{at}/positions"),
+                    ));
+                }
+                (p.clone(), "positions")
+            }
+        };
+        if out.iter().flatten().any(|c| !c.is_finite()) {
+            return Err(Error::invalid(
+                "non-finite",
+                "the target positions are not finite",
+                format!("{at}/{part}"),
+            ));
+        }
+        Ok(out)
+    }
+}
+
+/// `M · [p, 1]` for a column-major 4×4 `m`, divided by w (w = 1 for an affine
+/// matrix). w = 0 gives non-finite values, caught by the caller.
+fn apply_column_major(m: &[f64; 16], p: [f64; 3]) -> [f64; 3] {
+    let row = |r: usize| m[r] * p[0] + m[4 + r] * p[1] + m[8 + r] * p[2] + m[12 + r];
+    let w = row(3);
+    if w == 1.0 {
+        [row(0), row(1), row(2)]
+    } else {
+        [row(0) / w, row(1) / w, row(2) / w]
+    }
+}
+
+/// Resolve a handle set on a mesh with `rest` positions (#V by 3), given the
+/// session's resolved `anchors`. A handle on an anchored vertex is a conflict
+/// (409); a vertex in several handles takes the last handle's target.
+pub fn resolve_handles(
+    rest: &[[f64; 3]],
+    anchors: &[u32],
+    spec: &HandlesSpec,
+) -> Result<Vec<ResolvedHandle>, Error> {
+    if let Some(w) = spec.weight {
+        if !(w.is_finite() && w > 0.0) {
+            return Err(Error::invalid(
+                "invalid-value",
+                "weight must be a finite number > 0 (or null for hard constraints)",
+                "/weight".to_string(),
+            ));
+        }
+    }
+    let mut anchored = vec![false; rest.len()];
+    for &a in anchors {
+        if let Some(x) = anchored.get_mut(a as usize) {
+            *x = true;
+        }
+    }
+    let mut out = Vec::with_capacity(spec.handles.len());
+    for (i, h) in spec.handles.iter().enumerate() {
+        let at = format!("/handles/{i}");
+        let vertices = h.selector.resolve(rest, &at)?;
+        if let Some(&v) = vertices.iter().find(|&&v| anchored[v as usize]) {
+            return Err(Error::Conflict {
+                kind: "handle-on-anchor",
+                detail: format!(
+                    "handle {i} selects vertex {v}, which is an anchor of this session"
+                ),
+                field: Some(at),
+                index: Some(v as u64),
+            });
+        }
+        let targets = h.target.resolve(rest, &vertices, &at)?;
+        out.push(ResolvedHandle {
+            name: h.name.clone(),
+            target: h.target.kind(),
+            vertices,
+            targets,
+        });
+    }
+    Ok(out)
+}
+
+/// The engine's constraints for resolved anchors, ROI and handles.
+pub fn constraints(
+    anchors: &[u32],
+    roi: Option<&[u32]>,
+    handles: &[ResolvedHandle],
+    weight: Option<f64>,
+) -> Constraints {
+    Constraints {
+        anchors: anchors.to_vec(),
+        handles: handles
+            .iter()
+            .flat_map(|h| h.vertices.iter().copied().zip(h.targets.iter().copied()))
+            .collect(),
+        handle_weight: weight,
+        roi: roi.map(|r| r.to_vec()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid() -> Vec<[f64; 3]> {
+        (0..10).map(|i| [i as f64, 0.0, 0.0]).collect()
+    }
+
+    #[test]
+    fn selectors_pick_the_expected_vertices() {
+        let rest = grid();
+        let s = Selector::Sphere {
+            center: [2.0, 0.0, 0.0],
+            radius: 1.0,
+        };
+        assert_eq!(s.resolve(&rest, "/x").unwrap(), vec![1, 2, 3]);
+        let b = Selector::Box {
+            min: [6.5, -1.0, -1.0],
+            max: [9.0, 1.0, 1.0],
+        };
+        assert_eq!(b.resolve(&rest, "/x").unwrap(), vec![7, 8, 9]);
+        let v = Selector::Vertices(vec![4, 0]);
+        assert_eq!(v.resolve(&rest, "/x").unwrap(), vec![4, 0]);
+    }
+
+    #[test]
+    fn selector_errors_name_the_field() {
+        let rest = grid();
+        match Selector::Vertices(vec![1, 2, 10]).resolve(&rest, "/handles/0") {
+            Err(Error::IndexOutOfRange { index, field, .. }) => {
+                assert_eq!(index, 10);
+                assert_eq!(field, "/handles/0/vertices/2");
+            }
+            other => panic!("{other:?}"),
+        }
+        let far = Selector::Sphere {
+            center: [100.0, 0.0, 0.0],
+            radius: 1.0,
+        };
+        match far.resolve(&rest, "/anchors") {
+            Err(Error::Invalid { kind, field, .. }) => {
+                assert_eq!(kind, "empty-selection");
+                assert_eq!(field.as_deref(), Some("/anchors/sphere"));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn targets_translate_transform_and_count() {
+        let rest = grid();
+        let t = Target::Translation([0.0, 1.0, 0.0]);
+        assert_eq!(t.resolve(&rest, &[3], "/h").unwrap(), vec![[3.0, 1.0, 0.0]]);
+        // 90 degrees about z, column-major, plus a translation of (0, 0, 5).
+        let m = [
+            0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 5.0, 1.0,
+        ];
+        let r = Target::Transform(m).resolve(&rest, &[2], "/h").unwrap();
+        assert!((r[0][0] - 0.0).abs() < 1e-12 && (r[0][1] - 2.0).abs() < 1e-12);
+        assert_eq!(r[0][2], 5.0);
+        let p = Target::Positions(vec![[0.0; 3]]);
+        assert!(matches!(
+            p.resolve(&rest, &[1, 2], "/h"),
+            Err(Error::Invalid {
+                kind: "positions-count",
+                ..
+            })
+        ));
+        let mut singular = m;
+        singular[15] = 0.0;
+        assert!(matches!(
+            Target::Transform(singular).resolve(&rest, &[0], "/h"),
+            Err(Error::Invalid {
+                kind: "non-finite",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn handles_on_anchors_conflict_and_last_target_wins() {
+        let rest = grid();
+        let spec = HandlesSpec {
+            handles: vec![HandleSpec {
+                name: None,
+                selector: Selector::Vertices(vec![0]),
+                target: Target::Translation([1.0, 0.0, 0.0]),
+            }],
+            weight: None,
+        };
+        assert!(matches!(
+            resolve_handles(&rest, &[0], &spec),
+            Err(Error::Conflict { index: Some(0), .. })
+        ));
+        let r = resolve_handles(&rest, &[5], &spec).unwrap();
+        let c = constraints(&[5], None, &r, None);
+        assert_eq!(c.handles, vec![(0, [1.0, 0.0, 0.0])]);
+        let bad = HandlesSpec {
+            weight: Some(-1.0),
+            ..spec
+        };
+        assert!(resolve_handles(&rest, &[], &bad).is_err());
+    }
+}

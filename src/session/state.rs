@@ -1,0 +1,221 @@
+//! One session in memory: its acknowledged snapshot (record + positions,
+//! readable without waiting), its FIFO mutex (one change at a time, in
+//! arrival order), and the live engine state (a [`Deformer`] holding the
+//! factorization: a cache, rebuilt from the record when missing).
+
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, RwLock};
+use std::time::Instant;
+
+use crate::deform::{DeformError, Deformer, LayoutKey, Params};
+
+use super::encode::{encode_session, Encoding, SolveFigures};
+use super::record::{LastSolve, SessionRecord};
+use super::spec::{constraints, resolve_handles, HandlesSpec, ResolvedHandle};
+use super::template::Template;
+use super::Error;
+
+/// What a session has acknowledged: the durable record and its positions.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub record: SessionRecord,
+    /// #V by 3 current positions.
+    pub positions: Arc<Vec<[f64; 3]>>,
+}
+
+/// The engine side of a session: deformer + the layout key it was last
+/// prepared for (to know *before* solving whether a factorization is coming).
+pub struct Live {
+    pub deformer: Deformer,
+    pub key: Option<LayoutKey>,
+}
+
+impl Live {
+    pub fn new(template: &Template, params: Params) -> Live {
+        Live {
+            deformer: Deformer::new(template.mesh.clone(), template.topology.clone(), params),
+            key: None,
+        }
+    }
+}
+
+/// State guarded by the session's FIFO mutex.
+#[derive(Default)]
+pub struct Guarded {
+    pub live: Option<Live>,
+    /// Set once the session is deleted or expired: queued requests see 404.
+    pub deleted: bool,
+}
+
+/// A session slot in the store.
+pub struct Slot {
+    pub id: String,
+    pub template: Arc<Template>,
+    /// tokio's mutex is fair: waiters are served in arrival order.
+    pub guarded: Arc<tokio::sync::Mutex<Guarded>>,
+    snapshot: RwLock<Arc<Snapshot>>,
+    /// Milliseconds since the service epoch of the last request.
+    last_access_ms: AtomicU64,
+    /// Bytes of the live factorization, as accounted in the global total.
+    pub factor_bytes: AtomicUsize,
+}
+
+impl Slot {
+    pub fn new(template: Arc<Template>, snapshot: Snapshot, last_access_ms: u64) -> Slot {
+        Slot {
+            id: snapshot.record.id.clone(),
+            template,
+            guarded: Arc::new(tokio::sync::Mutex::new(Guarded::default())),
+            snapshot: RwLock::new(Arc::new(snapshot)),
+            last_access_ms: AtomicU64::new(last_access_ms),
+            factor_bytes: AtomicUsize::new(0),
+        }
+    }
+
+    pub fn snapshot(&self) -> Arc<Snapshot> {
+        self.snapshot
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// Replace the acknowledged state (only under the session mutex).
+    pub fn publish(&self, s: Snapshot) {
+        *self.snapshot.write().unwrap_or_else(|p| p.into_inner()) = Arc::new(s);
+    }
+
+    pub fn touch(&self, now_ms: u64) {
+        self.last_access_ms.fetch_max(now_ms, Ordering::Relaxed);
+    }
+
+    pub fn last_access_ms(&self) -> u64 {
+        self.last_access_ms.load(Ordering::Relaxed)
+    }
+}
+
+/// The result of a computed (not yet acknowledged) update.
+pub struct Computed {
+    pub handles: Vec<ResolvedHandle>,
+    pub positions: Vec<[f64; 3]>,
+    pub figures: SolveFigures,
+    pub factorize_s: f64,
+    pub solve_s: f64,
+    pub encode_s: f64,
+    pub body: Vec<u8>,
+}
+
+/// Resolve, solve and encode a handle update: the blocking part of
+/// `PUT /handles`. `live` is the session's engine state (built here when
+/// `None`); it is handed back in every case but a panic. `may_factorize`
+/// is false when the memory budget forbids a new factorization.
+pub fn compute_handles(
+    template: &Template,
+    record: &SessionRecord,
+    live: Option<Live>,
+    spec: &HandlesSpec,
+    may_factorize: bool,
+    enc: Encoding,
+) -> (Option<Live>, Result<Computed, Error>) {
+    let rest = &template.mesh.positions;
+    let handles = match resolve_handles(rest, &record.anchors, spec) {
+        Ok(h) => h,
+        Err(e) => return (live, Err(e)),
+    };
+    let Some(params) = record.params() else {
+        return (
+            live,
+            Err(Error::Internal(format!(
+                "record has unknown method {:?}",
+                record.method
+            ))),
+        );
+    };
+    let mut live = live.unwrap_or_else(|| Live::new(template, params));
+    let c = constraints(
+        &record.anchors,
+        record.roi.as_deref(),
+        &handles,
+        spec.weight,
+    );
+    let layout = match live.deformer.layout(&c) {
+        Ok(l) => l,
+        Err(e) => return (Some(live), Err(deform_error(e))),
+    };
+    let key = layout.key();
+    if live.key.as_ref() != Some(&key) && !may_factorize {
+        return (Some(live), Err(Error::FactorBudget));
+    }
+    let outcome = match live.deformer.deform_layout(&layout) {
+        Ok(o) => o,
+        Err(e) => {
+            live.key = None;
+            return (Some(live), Err(deform_error(e)));
+        }
+    };
+    live.key = Some(key);
+    let positions = outcome.solution.positions;
+    if positions.len() != rest.len() || positions.iter().flatten().any(|c| !c.is_finite()) {
+        // Never answer NaN; the engine state is suspect, so drop it.
+        return (
+            None,
+            Err(Error::Internal(
+                "the solver produced non-finite positions".into(),
+            )),
+        );
+    }
+    let figures = SolveFigures {
+        revision: record.revision + 1,
+        refactorized: outcome.refactorized,
+        energy: outcome.solution.energy.filter(|e| e.is_finite()),
+        max_constraint_error: outcome.max_constraint_error,
+        iterations: outcome.solution.iterations,
+    };
+    let mut timings = vec![("solve", outcome.solve_s * 1e3)];
+    timings.push(("factorize", outcome.factorize_s * 1e3));
+    let (body, encode_s) =
+        match encode_session(template, &record.id, &positions, &figures, &timings, enc) {
+            Ok(b) => b,
+            Err(e) => return (Some(live), Err(Error::Internal(e.to_string()))),
+        };
+    (
+        Some(live),
+        Ok(Computed {
+            handles,
+            positions,
+            figures,
+            factorize_s: outcome.factorize_s,
+            solve_s: outcome.solve_s,
+            encode_s,
+            body,
+        }),
+    )
+}
+
+fn deform_error(e: DeformError) -> Error {
+    match e {
+        DeformError::Constraint(c) => Error::Invalid {
+            kind: "invalid-constraints",
+            detail: c.to_string(),
+            field: Some("/handles".into()),
+        },
+        DeformError::Solver(s) => Error::Invalid {
+            kind: "unsolvable",
+            detail: format!("the system cannot be solved for these constraints: {s}"),
+            field: None,
+        },
+    }
+}
+
+/// The figures of the last acknowledged solve.
+pub fn last_solve(f: &SolveFigures) -> LastSolve {
+    LastSolve {
+        energy: f.energy,
+        max_constraint_error: f.max_constraint_error,
+        iterations: f.iterations,
+    }
+}
+
+/// Start instant of a request, for timing the whole critical section.
+pub fn elapsed_ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

@@ -1,0 +1,135 @@
+//! Templates: the built-ins (generated in code, always present, listed first)
+//! and uploads, each with its asset, welded solver mesh, topology and the
+//! figures of its summary. Immutable once built, shared by sessions.
+
+use std::sync::{Arc, RwLock};
+
+use crate::mesh::io::{Asset, Format, ImportError};
+use crate::mesh::{templates, Topology, TriMesh};
+
+/// One template, ready for sessions.
+#[derive(Debug)]
+pub struct Template {
+    pub id: String,
+    pub name: String,
+    pub builtin: bool,
+    pub asset: Asset,
+    /// The welded solver mesh (a copy of `asset.mesh()`, shared with deformers).
+    pub mesh: Arc<TriMesh>,
+    pub topology: Arc<Topology>,
+    pub components: usize,
+    pub boundary_loops: usize,
+    /// Axis-aligned bounds of the solver vertices (zeros for an empty mesh).
+    pub bbox: ([f64; 3], [f64; 3]),
+    /// Upload order (0 for built-ins), for listing.
+    pub seq: u64,
+}
+
+impl Template {
+    /// Build from an asset: topology and summary figures (O(#V + #F)).
+    pub fn new(id: String, name: String, builtin: bool, asset: Asset, seq: u64) -> Template {
+        let mesh = Arc::new(asset.mesh().clone());
+        let topology = Arc::new(Topology::build(&mesh));
+        let bbox = bounds(&mesh.positions);
+        Template {
+            id,
+            name,
+            builtin,
+            components: topology.component_count(),
+            boundary_loops: topology.boundary_loops().len(),
+            asset,
+            mesh,
+            topology,
+            bbox,
+            seq,
+        }
+    }
+
+    /// A built-in template by id.
+    pub fn builtin(id: &str) -> Option<Template> {
+        let mesh = templates::builtin(id)?;
+        Some(Template::new(
+            id.to_string(),
+            id.to_string(),
+            true,
+            Asset::from_mesh(mesh),
+            0,
+        ))
+    }
+
+    /// Read an upload (format from the Content-Type, else sniffed).
+    pub fn import(
+        id: String,
+        name: String,
+        content_type: Option<&str>,
+        bytes: &[u8],
+        max_vertices: usize,
+        seq: u64,
+    ) -> Result<Template, ImportError> {
+        let format = Format::detect(content_type, bytes)?;
+        let asset = Asset::import(bytes, format, max_vertices)?;
+        Ok(Template::new(id, name, false, asset, seq))
+    }
+}
+
+fn bounds(p: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    if p.is_empty() {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for q in p {
+        for d in 0..3 {
+            lo[d] = lo[d].min(q[d]);
+            hi[d] = hi[d].max(q[d]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The set of templates, in listing order (built-ins, then uploads by time).
+#[derive(Debug, Default)]
+pub struct Registry {
+    list: RwLock<Vec<Arc<Template>>>,
+}
+
+impl Registry {
+    pub fn list(&self) -> Vec<Arc<Template>> {
+        self.list.read().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    pub fn get(&self, id: &str) -> Option<Arc<Template>> {
+        self.list
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .find(|t| t.id == id)
+            .cloned()
+    }
+
+    /// Add (or replace, by id), keeping built-ins first and uploads by `seq`.
+    pub fn insert(&self, t: Arc<Template>) {
+        let mut l = self.list.write().unwrap_or_else(|p| p.into_inner());
+        l.retain(|x| x.id != t.id);
+        l.push(t);
+        l.sort_by_key(|x| (!x.builtin, x.seq));
+    }
+
+    pub fn remove(&self, id: &str) -> Option<Arc<Template>> {
+        let mut l = self.list.write().unwrap_or_else(|p| p.into_inner());
+        let i = l.iter().position(|t| t.id == id)?;
+        Some(l.remove(i))
+    }
+
+    pub fn len(&self) -> usize {
+        self.list.read().unwrap_or_else(|p| p.into_inner()).len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn max_seq(&self) -> u64 {
+        self.list().iter().map(|t| t.seq).max().unwrap_or(0)
+    }
+}
