@@ -862,3 +862,119 @@ fn asset_is_send_and_sync() {
     fn check<T: Send + Sync>() {}
     check::<Asset>();
 }
+
+/// Build a .gltf from a JSON value whose buffers are given as raw bytes.
+fn gltf_with_buffers(mut doc: Value, buffers: &[Vec<u8>]) -> Vec<u8> {
+    doc["asset"] = serde_json::json!({"version": "2.0"});
+    doc["buffers"] = buffers
+        .iter()
+        .map(|b| {
+            serde_json::json!({"byteLength": b.len(), "uri": format!(
+                "data:application/octet-stream;base64,{}",
+                base64::engine::general_purpose::STANDARD.encode(b))})
+        })
+        .collect();
+    serde_json::to_vec(&doc).unwrap()
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    bytemuck::cast_slice(v).to_vec()
+}
+
+#[test]
+fn shared_accessors_strips_tangents_sparse_and_multiple_buffers() {
+    use serde_json::json;
+    // Buffer 0: a quad's 4 positions; buffer 1: tangents, strip indices and
+    // sparse data. Mesh 0 draws the quad as a TRIANGLE_STRIP with TANGENT;
+    // mesh 1 reuses the same POSITION accessor under a rotated node; mesh 2
+    // is a sparse accessor without a bufferView (all values substituted).
+    let quad: [f32; 12] = [0., 0., 0., 1., 0., 0., 0., 1., 0., 1., 1., 0.];
+    let b0 = f32_bytes(&quad);
+    let mut b1 = f32_bytes(&[1., 0., 0., 1.].repeat(4));
+    b1.extend_from_slice(bytemuck::cast_slice(&[0u16, 1, 2, 3])); // 64..72
+    b1.extend_from_slice(bytemuck::cast_slice(&[0u16, 1, 2, 0])); // sparse indices 72..78 (+pad)
+    b1.extend(f32_bytes(&[5., 0., 0., 6., 0., 0., 5., 1., 0.])); // sparse values 80..116
+    let doc = json!({
+        "scene": 0,
+        "scenes": [{"nodes": [0, 1, 2]}],
+        "nodes": [
+            {"mesh": 0, "name": "strip"},
+            {"mesh": 1, "rotation": [0.0, 0.0, 0.70710677, 0.70710677], "translation": [0, 0, 2]},
+            {"mesh": 2, "scale": [2, 2, 2]}
+        ],
+        "meshes": [
+            {"primitives": [{"attributes": {"POSITION": 0, "TANGENT": 1}, "indices": 2, "mode": 5}]},
+            {"primitives": [{"attributes": {"POSITION": 0}, "indices": 2, "mode": 5}]},
+            {"primitives": [{"attributes": {"POSITION": 3}, "mode": 4}]}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC4"},
+            {"bufferView": 2, "componentType": 5123, "count": 4, "type": "SCALAR"},
+            {"componentType": 5126, "count": 3, "type": "VEC3", "min": [5, 0, 0], "max": [6, 1, 0],
+             "sparse": {"count": 3, "indices": {"bufferView": 3, "componentType": 5123},
+                        "values": {"bufferView": 4}}}
+        ],
+        "bufferViews": [
+            {"buffer": 0, "byteLength": 48, "target": 34962},
+            {"buffer": 1, "byteLength": 64, "target": 34962},
+            {"buffer": 1, "byteOffset": 64, "byteLength": 8, "target": 34963},
+            {"buffer": 1, "byteOffset": 72, "byteLength": 6},
+            {"buffer": 1, "byteOffset": 80, "byteLength": 36}
+        ]
+    });
+    let bytes = gltf_with_buffers(doc, &[b0, b1]);
+    let a = Asset::import(&bytes, Format::Gltf, 100).unwrap();
+    // Strip: 2 triangles per quad mesh, 1 sparse triangle; 4 + 4 + 3 vertices
+    // (the rotated instance is a different transform, so it is not welded).
+    assert_eq!(a.mesh().vertex_count(), 11);
+    assert_eq!(a.mesh().face_count(), 5);
+    assert_eq!(&a.mesh().triangles[..2], &[[0, 1, 2], [1, 3, 2]]);
+    // Node 1: rotation of +90 degrees about z, then +2 in z: (1,0,0) -> (0,1,2).
+    let p = a.mesh().positions[5];
+    assert!((p[0]).abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6 && (p[2] - 2.0).abs() < 1e-6);
+    // Sparse values, scaled by 2.
+    assert_eq!(a.mesh().positions[8], [10.0, 0.0, 0.0]);
+
+    let moved = displaced(&a, 23, 0.1);
+    for (e, f) in [
+        (ExportFormat::Gltf, Format::Gltf),
+        (ExportFormat::Glb, Format::Glb),
+    ] {
+        let out = a.export(&moved, e).unwrap();
+        let (json, drawn) = read_with_gltf(&out);
+        assert_eq!(
+            json["buffers"].as_array().unwrap().len(),
+            1,
+            "buffers merged"
+        );
+        assert_eq!(drawn.len(), 3);
+        assert!(drawn.iter().all(|d| !d.has_tangent), "TANGENT dropped");
+        assert_eq!(json["meshes"][0]["primitives"][0]["mode"], 5);
+        // The shared POSITION accessor cannot hold both nodes' local data.
+        let p0 = &json["meshes"][0]["primitives"][0]["attributes"]["POSITION"];
+        let p1 = &json["meshes"][1]["primitives"][0]["attributes"]["POSITION"];
+        assert_ne!(p0, p1);
+        assert!(
+            json["accessors"][3].get("sparse").is_none(),
+            "written dense"
+        );
+        if std::env::var_os("DEFORMD_KEEP_EXPORTS").is_some() {
+            std::fs::write(std::env::temp_dir().join(format!("deformd-shared.{f:?}")), &out).unwrap();
+        }
+        let b = Asset::import(&out, f, 100).unwrap();
+        assert_eq!(b.mesh().triangles, a.mesh().triangles);
+        for (p, q) in moved.iter().zip(&b.mesh().positions) {
+            assert!(close(&p.map(|c| c as f32), &q.map(|c| c as f32), 1e-5));
+        }
+    }
+
+    // A singular node matrix cannot be written back in local space.
+    let singular = String::from_utf8(bytes)
+        .unwrap()
+        .replace("\"scale\":[2,2,2]", "\"scale\":[2,0,2]");
+    assert!(matches!(
+        Asset::import(singular.as_bytes(), Format::Gltf, 100),
+        Err(ImportError::Gltf(m)) if m.contains("singular")
+    ));
+}
