@@ -960,7 +960,11 @@ fn shared_accessors_strips_tangents_sparse_and_multiple_buffers() {
             "written dense"
         );
         if std::env::var_os("DEFORMD_KEEP_EXPORTS").is_some() {
-            std::fs::write(std::env::temp_dir().join(format!("deformd-shared.{f:?}")), &out).unwrap();
+            std::fs::write(
+                std::env::temp_dir().join(format!("deformd-shared.{f:?}")),
+                &out,
+            )
+            .unwrap();
         }
         let b = Asset::import(&out, f, 100).unwrap();
         assert_eq!(b.mesh().triangles, a.mesh().triangles);
