@@ -78,9 +78,19 @@ impl<S: Send + Sync> FromRequest<S> for JsonBody {
             }
         }
         let bytes = read_body(req).await?;
-        serde_json::from_slice(&bytes)
-            .map(JsonBody)
-            .map_err(|e| ApiError::bad_request(format!("the body is not valid JSON: {e}")))
+        serde_json::from_slice(&bytes).map(JsonBody).map_err(|e| {
+            // JSON has no NaN/Infinity; a literal too large for f64 is the
+            // only way to send a non-finite number: a 422, not a syntax error.
+            if e.to_string().starts_with("number out of range") {
+                ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "non-finite",
+                    format!("a number is not finite as an f64: {e}"),
+                )
+            } else {
+                ApiError::bad_request(format!("the body is not valid JSON: {e}"))
+            }
+        })
     }
 }
 
