@@ -448,8 +448,8 @@ impl Asset {
     }
 
     /// Number of degenerate faces: triangles that collapsed when welded
-    /// (dropped from the solver mesh) plus kept triangles of exactly zero
-    /// area.
+    /// (dropped from the solver mesh) plus kept triangles of zero area
+    /// ([`TriMesh::degenerate_faces`]).
     pub fn degenerate_faces(&self) -> usize {
         self.degenerate
     }
@@ -569,15 +569,9 @@ fn solver_mesh(
     Ok((TriMesh::new(positions, kept)?, dropped))
 }
 
-/// Triangles whose cross product is exactly zero.
+/// Kept triangles of (numerically) zero area, as [`TriMesh::degenerate_faces`].
 fn count_zero_area(mesh: &TriMesh) -> usize {
-    mesh.triangles
-        .iter()
-        .filter(|t| {
-            let p = t.map(|v| Vector3::from(mesh.positions[v as usize]));
-            (p[1] - p[0]).cross(&(p[2] - p[0])) == Vector3::zeros()
-        })
-        .count()
+    mesh.degenerate_faces().len()
 }
 
 #[cfg(test)]
