@@ -68,6 +68,8 @@ impl Template {
     ) -> Result<Template, ImportError> {
         let format = Format::detect(content_type, bytes)?;
         let asset = Asset::import(bytes, format, max_vertices)?;
+        // No faces, or only zero-area ones: nothing to deform (422).
+        asset.mesh().validate_geometry()?;
         Ok(Template::new(id, name, false, asset, seq))
     }
 }
