@@ -102,9 +102,7 @@ fn arap_with(mesh: &TriMesh, iterations: usize, tolerance: f64) -> (Arap, Topolo
 fn snapped(m: &TriMesh, layout: &Layout) -> Vec<[f64; 3]> {
     let mut pos = m.positions.clone();
     for (p, &v) in layout.known.iter().enumerate() {
-        for d in 0..3 {
-            pos[v][d] = layout.known_values[(p, d)];
-        }
+        pos[v] = [0, 1, 2].map(|d| layout.known_values[(p, d)]);
     }
     pos
 }
@@ -217,8 +215,8 @@ fn bend(m: &TriMesh, l: &[usize], r: &[usize]) -> Constraints {
     let r90 = ry(std::f64::consts::FRAC_PI_2);
     let mut c = [0.0; 3];
     for &i in r {
-        for d in 0..3 {
-            c[d] += m.positions[i][d] / r.len() as f64;
+        for (cd, x) in c.iter_mut().zip(m.positions[i]) {
+            *cd += x / r.len() as f64;
         }
     }
     let mut handles: Vec<(u32, [f64; 3])> = l.iter().map(|&i| (i as u32, m.positions[i])).collect();
