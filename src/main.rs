@@ -78,7 +78,8 @@ fn init_tracing(cfg: &Config) -> Result<(), String> {
         .map_err(|e| format!("invalid log filter {:?}: {e}", cfg.log))?;
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr);
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
     let r = match cfg.log_format {
         LogFormat::Text => builder.try_init(),
         LogFormat::Json => builder
@@ -136,11 +137,8 @@ async fn run(cfg: Config) -> Result<(), String> {
         async move {
             tokio::select! {
                 _ = shutdown_signal() => tracing::info!("shutdown signal received, draining"),
-                r = fatal_rx => {
-                    if let Ok(msg) = r {
-                        *fatal.lock().await = Some(msg);
-                    }
-                }
+                // A dropped sender (load succeeded) disables this branch.
+                Ok(msg) = fatal_rx => *fatal.lock().await = Some(msg),
             }
             s.start_draining();
             let _ = stop_tx.send(true);
