@@ -37,7 +37,8 @@ async fn invalid_handle_updates_change_nothing() {
     let top = json!({"min": [-1, 0.95, -1], "max": [1, 2, 1]});
 
     // (body, status, kind, field, index)
-    let cases: Vec<(Value, u16, &str, Option<String>, Option<u64>)> = vec![
+    type Case = (Value, u16, &'static str, Option<String>, Option<u64>);
+    let cases: Vec<Case> = vec![
         (
             json!({"handles": [{"vertices": [], "translation": [0, 0, 1]}]}),
             422,

@@ -47,11 +47,16 @@ pub struct TestApp {
 
 /// The test configuration: defaults, debug routes on, a fresh data dir.
 pub fn test_config(dir: &Path) -> Config {
-    let mut c = Config::default();
-    c.data_dir = dir.to_path_buf();
-    c.debug.routes = true;
-    c.cpu.max_inflight = 2;
-    c
+    let d = Config::default();
+    Config {
+        data_dir: dir.to_path_buf(),
+        debug: deformd::config::Debug { routes: true },
+        cpu: deformd::config::Cpu {
+            max_inflight: 2,
+            ..d.cpu.clone()
+        },
+        ..d
+    }
 }
 
 /// Spawn with the test configuration in a fresh temporary data dir.
