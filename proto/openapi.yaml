@@ -556,9 +556,10 @@ components:
       name: If-Match
       in: header
       required: false
-      description: 'The revision the client last saw, as an entity tag: `"3"`. Stale: 412 and nothing changes.'
+      description: 'The revision the client last saw, as an entity tag: `"3"` (or `W/"3"`; `*` matches any). Stale: 412 and nothing changes. Not an entity tag: 400.'
       schema:
         type: string
+        pattern: '^(\*|(W/)?"[0-9]{1,18}")$'
       examples:
         revision:
           value: '"0"'
@@ -898,7 +899,7 @@ components:
         weights:
           $ref: "#/components/schemas/Weights"
         iterations:
-          description: "arap: maximum local/global iterations (default 10, capped by `max_iterations`)"
+          description: "arap: maximum local/global iterations (default 10); over `limits.max_iterations` (default 100) answers 422"
           type: integer
           minimum: 1
         tolerance:
@@ -906,9 +907,15 @@ components:
           type: number
           minimum: 0
         anchors:
-          $ref: "#/components/schemas/Selector"
+          description: vertices fixed at rest; null or absent for none
+          anyOf:
+            - $ref: "#/components/schemas/Selector"
+            - type: "null"
         roi:
-          $ref: "#/components/schemas/Selector"
+          description: only these vertices move (the others are fixed at rest); null or absent for the whole mesh
+          anyOf:
+            - $ref: "#/components/schemas/Selector"
+            - type: "null"
     HandlesUpdate:
       type: object
       required: ["handles"]
