@@ -14,12 +14,13 @@ WORKDIR /build
 
 # Dependencies first, against placeholder sources, so this layer is reused
 # until Cargo.toml or Cargo.lock change. Every target the manifest names must
-# exist for cargo to read it, hence the placeholder bench.
+# exist for cargo to read it, hence the placeholder benches.
 COPY Cargo.toml Cargo.lock ./
 RUN mkdir -p src benches \
  && echo 'fn main() {}' > src/main.rs \
  && touch src/lib.rs \
  && echo 'fn main() {}' > benches/engine.rs \
+ && echo 'fn main() {}' > benches/http.rs \
  && cargo build --release --locked --bin deformd \
  && rm -rf src benches \
            target/release/deformd target/release/deps/deformd-* target/release/deps/libdeformd-* \
