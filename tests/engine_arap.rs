@@ -262,19 +262,34 @@ fn energy_never_increases_on_a_bend() {
         );
     }
     assert!(energies[79] < 0.05 * e0);
-    // The packaged solve runs the same iterations.
+    // The packaged solve runs the same iterations; its E_k is the energy after
+    // the local step that follows global step k (rotations refitted).
+    arap.local_step(&pos);
+    energies.push(arap.energy_with(&pos, arap.rotations()));
+    assert!(energies[80] <= energies[79] + 1e-12 * e0);
     let s = arap.solve(&layout, &m.positions).unwrap();
     let h = arap.energy_history().to_vec();
     assert_eq!(h.len(), 40);
     for k in 0..40 {
-        assert!((h[k] - energies[2 * k + 1]).abs() <= 1e-12 * e0);
+        assert!((h[k] - energies[2 * k + 2]).abs() <= 1e-12 * e0);
     }
+    assert!((arap.energy(&s.positions) - h[39]).abs() <= 1e-12 * e0);
     assert_eq!(s.energy, h.last().copied());
     assert!(max_err(&s.positions, &pos) < 1e-12);
-    // t3_arap.py (snapped start): 0.888799 after 40 iterations, monotone too.
-    arap.solve(&layout, &snapped(&m, &layout)).unwrap();
+    // t3_arap.py starts from the snapped rest mesh and reports E after the
+    // global step with the rotations of the preceding local step: 0.888799
+    // after 40 iterations.
+    let mut pos = snapped(&m, &layout);
+    for _ in 0..40 {
+        arap.local_step(&pos);
+        pos = arap.global_step(&layout).unwrap().to_vec();
+    }
+    let oracle_style = arap.energy_with(&pos, arap.rotations());
+    assert!((oracle_style - 0.888799).abs() < 1e-5, "{oracle_style}");
+    let s = arap.solve(&layout, &snapped(&m, &layout)).unwrap();
     let h = arap.energy_history();
-    assert!((h[39] - 0.888799).abs() < 1e-5, "final energy {}", h[39]);
+    assert!(max_err(&s.positions, &pos) < 1e-12);
+    assert!(h[39] <= oracle_style && h[39] > 0.99 * oracle_style);
     assert!(h.windows(2).all(|w| w[1] <= w[0] + 1e-12 * h[0]));
 }
 

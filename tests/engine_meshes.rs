@@ -203,6 +203,7 @@ fn bunny_lse() {
 
 /// Release-mode timing of ARAP on bunny against the harness figures
 /// (CGAL 0.33 s prepare / 0.62 s for 10 iterations; libigl 0.44 s / 0.45 s).
+/// Best of 5 runs (other processes share the 2 cores).
 #[test]
 #[ignore = "timing: run in release with --ignored --nocapture"]
 fn bunny_arap_timing() {
@@ -210,27 +211,30 @@ fn bunny_arap_timing() {
     let topo = Topology::build(&case.mesh);
     for scenario in ["translate", "rotate45"] {
         let c = case.constraints(scenario);
-        let t0 = Instant::now();
-        let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
-        let t1 = Instant::now();
         let layout = Layout::resolve(&case.mesh.positions, &topo, &c).unwrap();
-        let t2 = Instant::now();
-        assert!(arap.prepare(&layout).unwrap());
-        let t3 = Instant::now();
-        let s = arap.solve(&layout, &case.mesh.positions).unwrap();
-        let t4 = Instant::now();
-        // Again, warm (buffers and factorization reused).
-        let s2 = arap.solve(&layout, &case.mesh.positions).unwrap();
-        let t5 = Instant::now();
-        assert_eq!(s.positions, s2.positions);
+        let (mut t_new, mut t_prep, mut t_solve) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut reference: Option<Vec<[f64; 3]>> = None;
+        let mut energy = 0.0;
+        for _ in 0..5 {
+            let t0 = Instant::now();
+            let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
+            let t1 = Instant::now();
+            assert!(arap.prepare(&layout).unwrap());
+            let t2 = Instant::now();
+            let s = arap.solve(&layout, &case.mesh.positions).unwrap();
+            let t3 = Instant::now();
+            t_new = t_new.min((t1 - t0).as_secs_f64());
+            t_prep = t_prep.min((t2 - t1).as_secs_f64());
+            t_solve = t_solve.min((t3 - t2).as_secs_f64());
+            assert_eq!(s.iterations, 10);
+            energy = s.energy.unwrap();
+            match &reference {
+                None => reference = Some(s.positions),
+                Some(r) => assert_eq!(r, &s.positions, "solves are deterministic"),
+            }
+        }
         println!(
-            "bunny {scenario}: new {:.4} s, layout {:.4} s, prepare {:.4} s, 10 iterations {:.4} s (warm {:.4} s), energy {:.6e}",
-            (t1 - t0).as_secs_f64(),
-            (t2 - t1).as_secs_f64(),
-            (t3 - t2).as_secs_f64(),
-            (t4 - t3).as_secs_f64(),
-            (t5 - t4).as_secs_f64(),
-            s.energy.unwrap()
+            "bunny {scenario}: new {t_new:.4} s, prepare {t_prep:.4} s, 10 iterations {t_solve:.4} s, energy {energy:.6e}"
         );
     }
 }

@@ -30,8 +30,12 @@
 //! `|E_k − E_{k−1}| / max(E_k, tiny)` falls below `tolerance` (the check is
 //! skipped on the first iteration, as in CGAL's `deform()`), or when the
 //! energy is negligible (below `1e-24 ×` the rest scale `Σ w_ij |e_ij|²`).
-//! The reported energy is `E(V'_k, R_k)`: the final positions with the
-//! rotations of the last local step.
+//! The energy `E_k` of iteration k (reported, and used by the stopping
+//! test) is `min_R E(V'_k, R)`: the positions after the global step with the
+//! rotations refitted to them, as CGAL computes it after its local step; the
+//! local step that follows each global step provides it (one more local step
+//! runs after the last iteration, so [`Arap::rotations`] always fits the
+//! returned positions).
 //!
 //! Soft handles: the minimised objective is `E + Σ_s w_s ‖p'_s − t_s‖²`.
 //!
@@ -57,6 +61,9 @@ const CHUNK: usize = 512;
 
 /// Relative floor for clamped weights (see the module documentation).
 const WEIGHT_FLOOR: f64 = 1e-12;
+
+/// Most iterations whose energy is kept in the history.
+const HISTORY_CAP: usize = 10_000;
 
 /// Energies below this fraction of `Σ w_ij |e_ij|²` count as converged.
 const ENERGY_NEGLIGIBLE: f64 = 1e-24;
@@ -338,10 +345,11 @@ fn covariance(
 }
 
 /// Fused local step (ALGORITHMS.md §4.2), in parallel over vertex chunks:
-/// for every vertex `i`, the energy term `Σ_j w_ij ‖e'_ij − R_i e_ij‖²` of
-/// `pos` (#V by 3) with the rotation currently in `rot[i]` (summed per chunk
-/// into `partial`, #V/CHUNK rounded up), then the best rotation for `pos`
-/// warm-started from that rotation, written back into `rot[i]`.
+/// for every vertex `i`, the best rotation for `pos` (#V by 3),
+/// warm-started from the rotation currently in `rot[i]` and written back,
+/// then the vertex's energy term `Σ_j w_ij ‖e'_ij − R_i e_ij‖²` with that new
+/// rotation, summed per chunk into `partial` (#V/CHUNK rounded up). The sum
+/// of `partial` is thus `min_R E(pos, R)`.
 fn local_pass(
     offsets: &[usize],
     nbr: &[u32],
@@ -358,9 +366,9 @@ fn local_pass(
             for (k, r) in chunk.iter_mut().enumerate() {
                 let i = c * CHUNK + k;
                 let pi = pos[i];
-                let ro = *r;
+                let ring = offsets[i]..offsets[i + 1];
                 let mut s = [0.0f64; 9];
-                for e in offsets[i]..offsets[i + 1] {
+                for e in ring.clone() {
                     let pj = pos[nbr[e] as usize];
                     let [ex, ey, ez, w] = edge[e];
                     let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
@@ -370,15 +378,20 @@ fn local_pass(
                             s[3 * a + b] += we[a] * d[b];
                         }
                     }
+                }
+                let sm = Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8]);
+                let ro = best_rotation_from(&sm, r);
+                for e in ring {
+                    let pj = pos[nbr[e] as usize];
+                    let [ex, ey, ez, w] = edge[e];
                     let res = [
-                        d[0] - (ro[(0, 0)] * ex + ro[(0, 1)] * ey + ro[(0, 2)] * ez),
-                        d[1] - (ro[(1, 0)] * ex + ro[(1, 1)] * ey + ro[(1, 2)] * ez),
-                        d[2] - (ro[(2, 0)] * ex + ro[(2, 1)] * ey + ro[(2, 2)] * ez),
+                        pi[0] - pj[0] - (ro[(0, 0)] * ex + ro[(0, 1)] * ey + ro[(0, 2)] * ez),
+                        pi[1] - pj[1] - (ro[(1, 0)] * ex + ro[(1, 1)] * ey + ro[(1, 2)] * ez),
+                        pi[2] - pj[2] - (ro[(2, 0)] * ex + ro[(2, 1)] * ey + ro[(2, 2)] * ez),
                     ];
                     acc += w * (res[0] * res[0] + res[1] * res[1] + res[2] * res[2]);
                 }
-                let sm = Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8]);
-                *r = best_rotation_from(&sm, &ro);
+                *r = ro;
             }
             *part = acc;
         });
@@ -505,7 +518,7 @@ impl Arap {
             rhs: Mat::zeros(n, 3),
             sol: Mat::zeros(n, 3),
             partial: vec![0.0; n.div_ceil(CHUNK)],
-            history: Vec::with_capacity(iterations.max(1)),
+            history: Vec::with_capacity(iterations.clamp(1, HISTORY_CAP)),
         }
     }
 
@@ -525,7 +538,8 @@ impl Arap {
         (&self.nbr[r.clone()], self.edge[r].iter().map(|e| e[3]))
     }
 
-    /// Rotations of the last local step (#V).
+    /// Rotations of the last local step (#V); after a solve, the best
+    /// rotations for the returned positions.
     pub fn rotations(&self) -> &[Matrix3<f64>] {
         &self.rotations
     }
@@ -535,8 +549,9 @@ impl Arap {
         &self.pos
     }
 
-    /// ARAP energy after each iteration of the last [`solve`](PreparedMethod::solve)
-    /// (soft term included).
+    /// ARAP energy `min_R E(V'_k, R)` after each iteration k of the last
+    /// [`solve`](PreparedMethod::solve) (soft term included; the first
+    /// 10,000 iterations).
     pub fn energy_history(&self) -> &[f64] {
         &self.history
     }
@@ -777,29 +792,17 @@ impl PreparedMethod for Arap {
         let mut prev = f64::INFINITY;
         let mut done = self.iterations;
         for it in 1..=self.iterations {
-            // E_it = E(x_it, R_it), fused into the local step of iteration
-            // it + 1 (which reads R_it before replacing it by R_{it+1}), or a
-            // plain energy pass after the last iteration.
-            let last = it == self.iterations;
-            if last {
-                energy_partials(
-                    &self.offsets,
-                    &self.nbr,
-                    &self.edge,
-                    &self.pos,
-                    &self.rotations,
-                    &mut self.partial,
-                );
-            } else {
-                local_pass(
-                    &self.offsets,
-                    &self.nbr,
-                    &self.edge,
-                    &self.pos,
-                    &mut self.rotations,
-                    &mut self.partial,
-                );
-            }
+            // E_it = min_R E(x_it, R) = E(x_it, R_{it+1}), from the local step
+            // that starts iteration it + 1 (also run after the last one, so
+            // the stored rotations always fit the returned positions).
+            local_pass(
+                &self.offsets,
+                &self.nbr,
+                &self.edge,
+                &self.pos,
+                &mut self.rotations,
+                &mut self.partial,
+            );
             let e = self.partial.iter().sum::<f64>() + self.soft_energy(layout);
             if !e.is_finite() {
                 return Err(DeformError::Solver(SolverError::NonFinite));
@@ -809,7 +812,7 @@ impl PreparedMethod for Arap {
             }
             let converged = e <= negligible
                 || (it > 1 && (e - prev).abs() / e.max(f64::MIN_POSITIVE) < self.tolerance);
-            if last || converged {
+            if it == self.iterations || converged {
                 done = it;
                 break;
             }
