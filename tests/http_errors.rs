@@ -709,3 +709,21 @@ async fn panics_and_timeouts_answer_problems_and_the_server_lives_on() {
     assert_eq!(app.get("/health").await.status(), 200);
     app.stop().await;
 }
+
+/// LSE reproduces (linearised) similarities exactly, so a part held by a
+/// single vertex can still scale and turn freely: the system is singular.
+/// That is a 422 pointing at the handles, and the session stays as it was.
+#[tokio::test]
+async fn underconstrained_lse_is_unsolvable_and_changes_nothing() {
+    let app = spawn_app().await;
+    let s = app
+        .session(json!({"template": "bar", "method": "lse", "anchors": {"vertices": [0]}}))
+        .await;
+    let id = s["id"].as_str().unwrap().to_string();
+    let before = app.state(&id).await;
+    let r = app.put_handles(&id, &json!({"handles": []})).await;
+    let p = problem(r, 422, "unsolvable").await;
+    assert_eq!(p["field"], "/handles");
+    assert!(p["detail"].as_str().unwrap().contains("non-collinear"));
+    assert_eq!(app.state(&id).await, before);
+}

@@ -200,8 +200,12 @@ fn deform_error(e: DeformError) -> Error {
         },
         DeformError::Solver(s) => Error::Invalid {
             kind: "unsolvable",
-            detail: format!("the system cannot be solved for these constraints: {s}"),
-            field: None,
+            detail: format!(
+                "the system cannot be solved for these constraints: {s}; \
+                 lse reproduces similarities exactly, so each moving part needs \
+                 at least three non-collinear anchored or handled vertices"
+            ),
+            field: Some("/handles".into()),
         },
     }
 }
