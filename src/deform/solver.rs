@@ -526,7 +526,9 @@ mod tests {
         let b = rhs(n, 3, 0.3);
         let y = rhs(known.len(), 3, 1.1);
         let mut fq = FixedQuadratic::new(q.as_ref(), &known, &[]).unwrap();
-        let x = fq.solve(b.as_ref(), y.as_ref(), Mat::zeros(0, 3).as_ref()).unwrap();
+        let x = fq
+            .solve(b.as_ref(), y.as_ref(), Mat::zeros(0, 3).as_ref())
+            .unwrap();
         let oracle = kkt(&q, &known, &b, &y);
         assert!(max_abs_diff(x.as_ref(), oracle.as_ref()) < 1e-10);
 
@@ -534,14 +536,21 @@ mod tests {
         let w = 1e6;
         let soft: Vec<(usize, f64)> = known.iter().map(|&k| (k, w)).collect();
         let mut fs = FixedQuadratic::new(q.as_ref(), &[], &soft).unwrap();
-        let xs = fs.solve(b.as_ref(), Mat::zeros(0, 3).as_ref(), y.as_ref()).unwrap();
+        let xs = fs
+            .solve(b.as_ref(), Mat::zeros(0, 3).as_ref(), y.as_ref())
+            .unwrap();
         let e6 = max_abs_diff(xs.as_ref(), x.as_ref());
         fs.set_soft(&known.iter().map(|&k| (k, 1e3)).collect::<Vec<_>>())
             .unwrap();
-        let xs3 = fs.solve(b.as_ref(), Mat::zeros(0, 3).as_ref(), y.as_ref()).unwrap();
+        let xs3 = fs
+            .solve(b.as_ref(), Mat::zeros(0, 3).as_ref(), y.as_ref())
+            .unwrap();
         let e3 = max_abs_diff(xs3.as_ref(), x.as_ref());
         assert!(e6 < 1e-4, "soft 1e6 error {e6}");
-        assert!(e6 < e3 / 100.0, "error must fall with the weight: {e3} -> {e6}");
+        assert!(
+            e6 < e3 / 100.0,
+            "error must fall with the weight: {e3} -> {e6}"
+        );
     }
 
     #[test]
@@ -598,7 +607,11 @@ mod tests {
         let mut fq = FixedQuadratic::new(q.as_ref(), &known, &[]).unwrap();
         let y = rhs(5, 3, 0.0);
         let x = fq
-            .solve(rhs(5, 3, 1.0).as_ref(), y.as_ref(), Mat::zeros(0, 3).as_ref())
+            .solve(
+                rhs(5, 3, 1.0).as_ref(),
+                y.as_ref(),
+                Mat::zeros(0, 3).as_ref(),
+            )
             .unwrap();
         assert_eq!(max_abs_diff(x.as_ref(), y.as_ref()), 0.0);
     }
