@@ -52,7 +52,8 @@ use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::deform::operators::cotangent_weights;
-use crate::deform::solver::{sparse_from_triplets, FixedQuadratic, SparseMatrix};
+use crate::deform::prepared::KeyedSystem;
+use crate::deform::solver::{sparse_from_triplets, SparseMatrix};
 use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError};
 use crate::mesh::{Topology, TriMesh};
 
@@ -67,25 +68,6 @@ const HISTORY_CAP: usize = 10_000;
 
 /// Energies below this fraction of `Σ w_ij |e_ij|²` count as converged.
 const ENERGY_NEGLIGIBLE: f64 = 1e-24;
-
-/// The prepared global system for one layout key.
-struct Prepared {
-    known: Vec<usize>,
-    soft: Vec<(usize, u64)>,
-    fq: FixedQuadratic,
-}
-
-impl Prepared {
-    fn matches(&self, layout: &Layout) -> bool {
-        self.known == layout.known
-            && self.soft.len() == layout.soft.len()
-            && self
-                .soft
-                .iter()
-                .zip(&layout.soft)
-                .all(|(a, b)| a.0 == b.0 && a.1 == b.1.to_bits())
-    }
-}
 
 /// ARAP deformation on a fixed rest mesh (spokes energy, clamped cot weights).
 pub struct Arap {
@@ -107,7 +89,7 @@ pub struct Arap {
     energy_scale: f64,
     iterations: usize,
     tolerance: f64,
-    system: Option<Prepared>,
+    system: KeyedSystem,
     /// Soft set passed to the solver, (vertex, w/2) (see `prepare`).
     soft_half: Vec<(usize, f64)>,
     rotations: Vec<Matrix3<f64>>,
@@ -131,7 +113,7 @@ impl std::fmt::Debug for Arap {
             .field("directed_edges", &self.nbr.len())
             .field("iterations", &self.iterations)
             .field("tolerance", &self.tolerance)
-            .field("prepared", &self.system.is_some())
+            .field("prepared", &self.system.system().is_some())
             .finish()
     }
 }
@@ -511,7 +493,7 @@ impl Arap {
             energy_scale,
             iterations: iterations.max(1),
             tolerance,
-            system: None,
+            system: KeyedSystem::default(),
             soft_half: Vec::new(),
             rotations: vec![Matrix3::identity(); n],
             rhs_rows: vec![[0.0; 3]; n],
@@ -696,12 +678,7 @@ impl Arap {
                 *x = row[d];
             }
         }
-        let Some(sys) = self.system.as_mut() else {
-            return Err(DeformError::Solver(SolverError::Construction(
-                "the system was not prepared".into(),
-            )));
-        };
-        sys.fq.solve_into(
+        self.system.system_mut()?.solve_into(
             self.rhs.as_ref(),
             layout.known_values.as_ref(),
             layout.soft_targets.as_ref(),
@@ -723,10 +700,8 @@ impl PreparedMethod for Arap {
     /// that the global step minimises `E + Σ_s w_s ‖p'_s − t_s‖²`: the ARAP
     /// energy is `4 (½ xᵀKx − xᵀb) + const` per coordinate).
     fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
-        if let Some(sys) = &self.system {
-            if sys.matches(layout) {
-                return Ok(false);
-            }
+        if self.system.matches(layout) {
+            return Ok(false);
         }
         if layout.roles.len() != self.n {
             return Err(DeformError::Solver(SolverError::Construction(format!(
@@ -738,31 +713,9 @@ impl PreparedMethod for Arap {
         self.soft_half.clear();
         self.soft_half
             .extend(layout.soft.iter().map(|&(v, w)| (v, 0.5 * w)));
-        let soft_bits: Vec<(usize, u64)> =
-            layout.soft.iter().map(|&(v, w)| (v, w.to_bits())).collect();
-        if let Some(sys) = self.system.as_mut() {
-            if sys.known == layout.known {
-                // Same eliminated set: numeric refactorization on the kept symbolic analysis.
-                match sys.fq.set_soft(&self.soft_half) {
-                    Ok(()) => {
-                        sys.soft = soft_bits;
-                        return Ok(true);
-                    }
-                    Err(e) => {
-                        self.system = None;
-                        return Err(e.into());
-                    }
-                }
-            }
-        }
-        self.system = None;
         let k = self.k.as_ref().map_err(Clone::clone)?;
-        let fq = FixedQuadratic::new(k.as_ref(), &layout.known, &self.soft_half)?;
-        self.system = Some(Prepared {
-            known: layout.known.clone(),
-            soft: soft_bits,
-            fq,
-        });
+        self.system
+            .rebuild(layout.key(), k, &layout.known, &self.soft_half)?;
         Ok(true)
     }
 
@@ -828,10 +781,10 @@ impl PreparedMethod for Arap {
     }
 
     fn factor_bytes(&self) -> usize {
-        self.system.as_ref().map_or(0, |s| s.fq.bytes())
+        self.system.bytes()
     }
 
     fn factor_len(&self) -> usize {
-        self.system.as_ref().map_or(0, |s| s.fq.factor_len())
+        self.system.factor_len()
     }
 }

@@ -186,6 +186,17 @@ impl Layout {
         }
     }
 
+    /// Whether `key` is this layout's key, without building it.
+    pub fn has_key(&self, key: &LayoutKey) -> bool {
+        key.known == self.known
+            && key.soft.len() == self.soft.len()
+            && key
+                .soft
+                .iter()
+                .zip(&self.soft)
+                .all(|(a, b)| a.0 == b.0 && a.1 == b.1.to_bits())
+    }
+
     /// The position each constrained vertex must reach: (vertex, target) for
     /// hard and soft handles and for vertices held at rest.
     pub fn prescribed(&self) -> impl Iterator<Item = (usize, [f64; 3])> + '_ {

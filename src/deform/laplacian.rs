@@ -30,8 +30,9 @@ use faer::sparse::linalg::matmul::sparse_sparse_matmul;
 use faer::{Mat, Par};
 
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
-use crate::deform::solver::{FixedQuadratic, SparseMatrix};
-use crate::deform::{DeformError, Layout, LayoutKey, PreparedMethod, Solution, Weights};
+use crate::deform::prepared::KeyedSystem;
+use crate::deform::solver::{FixedQuadratic, SolverError, SparseMatrix};
+use crate::deform::{DeformError, Layout, PreparedMethod, Solution, Weights};
 use crate::mesh::{Topology, TriMesh};
 
 /// Where the value of an eliminated unknown comes from at solve time.
@@ -45,18 +46,15 @@ enum Source {
     Rest(usize),
 }
 
-/// The factorized system for one layout key.
-struct Prepared {
-    key: LayoutKey,
-    /// Sorted eliminated vertices: the layout's known set plus energy-less vertices.
-    known: Vec<usize>,
+/// How the prepared layout maps onto the solver's unknowns.
+struct Mapping {
+    /// One per eliminated vertex (the layout's known set plus energy-less vertices).
     sources: Vec<Source>,
     /// Rows of `layout.soft_targets` for the soft entries given to the solver.
     soft_rows: Vec<usize>,
-    /// #known by 3 and #soft by 3 buffers filled at each solve.
+    /// #eliminated by 3 and #soft by 3 buffers filled at each solve.
     known_buf: Mat<f64>,
     soft_buf: Mat<f64>,
-    system: FixedQuadratic,
 }
 
 /// Naive Laplacian editing with precomputed `Q = LᵀL`, `B = Lᵀδ`.
@@ -73,12 +71,11 @@ pub struct Laplacian {
     b: Mat<f64>,
     /// Vertices with a zero Laplacian column (no energy).
     energyless: Vec<bool>,
-    prepared: Option<Prepared>,
+    system: KeyedSystem,
+    mapping: Option<Mapping>,
     /// #V by 3 solve output and residual buffers.
     x: Mat<f64>,
     resid: Mat<f64>,
-    analyses: usize,
-    factorizations: usize,
 }
 
 impl std::fmt::Debug for Laplacian {
@@ -86,7 +83,7 @@ impl std::fmt::Debug for Laplacian {
         f.debug_struct("Laplacian")
             .field("weights", &self.weights)
             .field("n", &self.rest.len())
-            .field("prepared", &self.prepared.is_some())
+            .field("prepared", &self.mapping.is_some())
             .finish()
     }
 }
@@ -143,11 +140,10 @@ impl Laplacian {
             delta,
             b,
             energyless,
-            prepared: None,
+            system: KeyedSystem::default(),
+            mapping: None,
             x: Mat::zeros(n, 3),
             resid: Mat::zeros(n, 3),
-            analyses: 0,
-            factorizations: 0,
         }
     }
 
@@ -163,30 +159,17 @@ impl Laplacian {
 
     /// The prepared system, if any.
     pub fn system(&self) -> Option<&FixedQuadratic> {
-        self.prepared.as_ref().map(|p| &p.system)
+        self.system.system()
     }
 
     /// How many symbolic analyses (new eliminated sets) were done so far.
     pub fn symbolic_analyses(&self) -> usize {
-        self.analyses
+        self.system.analyses()
     }
 
     /// How many numeric factorizations were done so far (analyses included).
     pub fn numeric_factorizations(&self) -> usize {
-        self.factorizations
-    }
-
-    /// Whether the prepared key equals `layout`'s, without allocating.
-    fn matches(&self, layout: &Layout) -> bool {
-        self.prepared.as_ref().is_some_and(|p| {
-            p.key.known == layout.known
-                && p.key.soft.len() == layout.soft.len()
-                && p.key
-                    .soft
-                    .iter()
-                    .zip(&layout.soft)
-                    .all(|(a, b)| a.0 == b.0 && a.1 == b.1.to_bits())
-        })
+        self.system.factorizations()
     }
 
     /// The `‖L x − δ‖²` of the buffered solution.
@@ -205,7 +188,7 @@ impl Laplacian {
 
 impl PreparedMethod for Laplacian {
     fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
-        if self.matches(layout) {
+        if self.system.matches(layout) {
             return Ok(false);
         }
         let n = self.rest.len();
@@ -235,44 +218,22 @@ impl PreparedMethod for Laplacian {
             kp += usize::from(in_known);
             sp += usize::from(in_soft);
         }
-        let key = layout.key();
-        let reuse = self.prepared.as_ref().is_some_and(|p| p.known == known);
-        if reuse {
-            let mut p = self.prepared.take().expect("checked just above");
-            if let Err(e) = p.system.set_soft(&soft) {
-                return Err(e.into());
-            }
-            self.factorizations += 1;
-            p.key = key;
-            p.sources = sources;
-            p.soft_buf = Mat::zeros(soft_rows.len(), 3);
-            p.soft_rows = soft_rows;
-            self.prepared = Some(p);
-        } else {
-            self.prepared = None;
-            let system = FixedQuadratic::new(self.q.as_ref(), &known, &soft)?;
-            self.analyses += 1;
-            self.factorizations += 1;
-            self.prepared = Some(Prepared {
-                key,
-                known_buf: Mat::zeros(known.len(), 3),
-                soft_buf: Mat::zeros(soft_rows.len(), 3),
-                known,
-                sources,
-                soft_rows,
-                system,
-            });
-        }
+        self.mapping = None;
+        self.system.rebuild(layout.key(), &self.q, &known, &soft)?;
+        self.mapping = Some(Mapping {
+            known_buf: Mat::zeros(known.len(), 3),
+            soft_buf: Mat::zeros(soft_rows.len(), 3),
+            sources,
+            soft_rows,
+        });
         Ok(true)
     }
 
     fn solve(&mut self, layout: &Layout, _initial: &[[f64; 3]]) -> Result<Solution, DeformError> {
-        if !self.matches(layout) {
-            self.prepare(layout)?;
-        }
-        let Some(p) = self.prepared.as_mut() else {
-            // `prepare` succeeded, so the system exists; stay total anyway.
-            return Err(crate::deform::SolverError::NonFinite.into());
+        self.prepare(layout)?;
+        let system = self.system.system_mut()?;
+        let Some(p) = self.mapping.as_mut() else {
+            return Err(SolverError::Construction("the system was not prepared".into()).into());
         };
         for (row, src) in p.sources.iter().enumerate() {
             for d in 0..3 {
@@ -288,7 +249,7 @@ impl PreparedMethod for Laplacian {
                 p.soft_buf[(row, d)] = layout.soft_targets[(s, d)];
             }
         }
-        p.system.solve_into(
+        system.solve_into(
             self.b.as_ref(),
             p.known_buf.as_ref(),
             p.soft_buf.as_ref(),
@@ -306,12 +267,13 @@ impl PreparedMethod for Laplacian {
     }
 
     fn factor_bytes(&self) -> usize {
-        self.prepared.as_ref().map_or(0, |p| {
-            p.system.bytes() + (p.known_buf.nrows() + p.soft_buf.nrows()) * 24 + p.known.len() * 24
-        })
+        self.system.bytes()
+            + self.mapping.as_ref().map_or(0, |p| {
+                (p.known_buf.nrows() + p.soft_buf.nrows()) * 24 + p.sources.len() * 16
+            })
     }
 
     fn factor_len(&self) -> usize {
-        self.prepared.as_ref().map_or(0, |p| p.system.factor_len())
+        self.system.factor_len()
     }
 }

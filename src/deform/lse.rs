@@ -42,7 +42,8 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
-use crate::deform::solver::{FixedQuadratic, SparseMatrix};
+use crate::deform::prepared::KeyedSystem;
+use crate::deform::solver::SparseMatrix;
 use crate::deform::{DeformError, Layout, PreparedMethod, Solution, SolverError, Weights};
 use crate::mesh::{Topology, TriMesh};
 
@@ -59,31 +60,12 @@ struct Operator {
     q: SparseMatrix,
 }
 
-/// The prepared system for one layout key.
-struct Prepared {
-    known: Vec<usize>,
-    soft: Vec<(usize, u64)>,
-    fq: FixedQuadratic,
-}
-
-impl Prepared {
-    fn matches(&self, layout: &Layout) -> bool {
-        self.known == layout.known
-            && self.soft.len() == layout.soft.len()
-            && self
-                .soft
-                .iter()
-                .zip(&layout.soft)
-                .all(|(a, b)| a.0 == b.0 && a.1 == b.1.to_bits())
-    }
-}
-
 /// Laplacian surface editing on a fixed rest mesh.
 pub struct Lse {
     n: usize,
     weights: Weights,
     op: Result<Operator, SolverError>,
-    system: Option<Prepared>,
+    system: KeyedSystem,
     /// 3#K known unknowns and 3#S soft (unknown, weight) pairs of the prepared layout.
     known3: Vec<usize>,
     soft3: Vec<(usize, f64)>,
@@ -99,7 +81,7 @@ impl std::fmt::Debug for Lse {
         f.debug_struct("Lse")
             .field("n", &self.n)
             .field("weights", &self.weights)
-            .field("prepared", &self.system.is_some())
+            .field("prepared", &self.system.system().is_some())
             .finish()
     }
 }
@@ -267,7 +249,7 @@ impl Lse {
             n,
             weights,
             op: build_operator(mesh, topology, weights),
-            system: None,
+            system: KeyedSystem::default(),
             known3: Vec::new(),
             soft3: Vec::new(),
             b: Mat::zeros(3 * n, 1),
@@ -309,10 +291,8 @@ impl Lse {
 
 impl PreparedMethod for Lse {
     fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
-        if let Some(sys) = &self.system {
-            if sys.matches(layout) {
-                return Ok(false);
-            }
+        if self.system.matches(layout) {
+            return Ok(false);
         }
         let op = self.op.as_ref().map_err(Clone::clone)?;
         if layout.roles.len() != self.n {
@@ -328,33 +308,12 @@ impl PreparedMethod for Lse {
             self.soft3
                 .extend(layout.soft.iter().map(|&(v, w)| (d * n + v, w)));
         }
-        let soft_bits: Vec<(usize, u64)> =
-            layout.soft.iter().map(|&(v, w)| (v, w.to_bits())).collect();
-        if let Some(sys) = self.system.as_mut() {
-            if sys.known == layout.known {
-                match sys.fq.set_soft(&self.soft3) {
-                    Ok(()) => {
-                        sys.soft = soft_bits;
-                        return Ok(true);
-                    }
-                    Err(e) => {
-                        self.system = None;
-                        return Err(e.into());
-                    }
-                }
-            }
-        }
-        self.system = None;
         self.known3.clear();
         for d in 0..3 {
             self.known3.extend(layout.known.iter().map(|&v| d * n + v));
         }
-        let fq = FixedQuadratic::new(op.q.as_ref(), &self.known3, &self.soft3)?;
-        self.system = Some(Prepared {
-            known: layout.known.clone(),
-            soft: soft_bits,
-            fq,
-        });
+        self.system
+            .rebuild(layout.key(), &op.q, &self.known3, &self.soft3)?;
         Ok(true)
     }
 
@@ -378,12 +337,7 @@ impl PreparedMethod for Lse {
                 self.soft_vals[(d * ns + s, 0)] = layout.soft_targets[(s, d)];
             }
         }
-        let Some(sys) = self.system.as_mut() else {
-            return Err(DeformError::Solver(SolverError::Construction(
-                "the system was not prepared".into(),
-            )));
-        };
-        sys.fq.solve_into(
+        self.system.system_mut()?.solve_into(
             self.b.as_ref(),
             self.known_vals.as_ref(),
             self.soft_vals.as_ref(),
@@ -407,10 +361,10 @@ impl PreparedMethod for Lse {
     }
 
     fn factor_bytes(&self) -> usize {
-        self.system.as_ref().map_or(0, |s| s.fq.bytes())
+        self.system.bytes()
     }
 
     fn factor_len(&self) -> usize {
-        self.system.as_ref().map_or(0, |s| s.fq.factor_len())
+        self.system.factor_len()
     }
 }

@@ -18,6 +18,7 @@ pub mod constraints;
 pub mod laplacian;
 pub mod lse;
 pub mod operators;
+pub mod prepared;
 pub mod solver;
 
 use std::sync::Arc;
