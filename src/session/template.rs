@@ -30,7 +30,7 @@ impl Template {
     pub fn new(id: String, name: String, builtin: bool, asset: Asset, seq: u64) -> Template {
         let mesh = Arc::new(asset.mesh().clone());
         let topology = Arc::new(Topology::build(&mesh));
-        let bbox = bounds(&mesh.positions);
+        let bbox = mesh.bbox();
         Template {
             id,
             name,
@@ -72,21 +72,6 @@ impl Template {
         asset.mesh().validate_geometry()?;
         Ok(Template::new(id, name, false, asset, seq))
     }
-}
-
-fn bounds(p: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
-    if p.is_empty() {
-        return ([0.0; 3], [0.0; 3]);
-    }
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for q in p {
-        for d in 0..3 {
-            lo[d] = lo[d].min(q[d]);
-            hi[d] = hi[d].max(q[d]);
-        }
-    }
-    (lo, hi)
 }
 
 /// The set of templates, in listing order (built-ins, then uploads by time).
