@@ -53,7 +53,7 @@ use rayon::prelude::*;
 
 use crate::deform::operators::cotangent_weights;
 use crate::deform::prepared::KeyedSystem;
-use crate::deform::solver::{sparse_from_triplets, SparseMatrix};
+use crate::deform::solver::{sparse_from_triplets, FactorLayout, SparseMatrix};
 use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError};
 use crate::mesh::{Topology, TriMesh};
 
@@ -493,7 +493,8 @@ impl Arap {
             energy_scale,
             iterations: iterations.max(1),
             tolerance,
-            system: KeyedSystem::default(),
+            // Solved at every iteration of every request: favour solve speed.
+            system: KeyedSystem::new(FactorLayout::Simplicial),
             soft_half: Vec::new(),
             rotations: vec![Matrix3::identity(); n],
             rhs_rows: vec![[0.0; 3]; n],

@@ -9,17 +9,26 @@
 //! the kept symbolic analysis (soft weights live on the diagonal).
 
 use crate::deform::constraints::{Layout, LayoutKey};
-use crate::deform::solver::{FixedQuadratic, SolverError, SparseMatrix};
+use crate::deform::solver::{FactorLayout, FixedQuadratic, SolverError, SparseMatrix};
 
 /// A prepared system and the layout key it answers for.
 #[derive(Debug, Default)]
 pub struct KeyedSystem {
+    layout: FactorLayout,
     prepared: Option<(LayoutKey, FixedQuadratic)>,
     analyses: usize,
     factorizations: usize,
 }
 
 impl KeyedSystem {
+    /// A system whose factorizations use `layout` (see [`FactorLayout`]).
+    pub fn new(layout: FactorLayout) -> Self {
+        KeyedSystem {
+            layout,
+            ..Default::default()
+        }
+    }
+
     /// Whether the system was prepared for exactly `layout`'s key.
     pub fn matches(&self, layout: &Layout) -> bool {
         self.prepared
@@ -46,7 +55,7 @@ impl KeyedSystem {
             _ => {
                 drop(previous);
                 self.analyses += 1;
-                FixedQuadratic::new(q.as_ref(), known, soft)?
+                FixedQuadratic::with_layout(q.as_ref(), known, soft, self.layout)?
             }
         };
         self.factorizations += 1;

@@ -23,6 +23,7 @@ use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMat, SparseColMatRef, Triplet};
 use faer::{Conj, Mat, MatMut, MatRef, Par, Side};
 use thiserror::Error;
@@ -56,14 +57,43 @@ pub fn sparse_from_triplets(
 #[derive(Debug, Clone)]
 pub struct Symbolic(Arc<SymbolicCholesky<usize>>);
 
+/// Which factor layout to ask faer for.
+///
+/// A simplicial factor is slower to compute but faster to solve with than a
+/// supernodal one on these mesh systems (measured on bunny, 34,834 vertices:
+/// ARAP's cotangent system factorizes in 93 ms instead of 47 ms and solves
+/// ten ARAP iterations in 112 ms instead of 144 ms; LᵀL factorizes in 608 ms
+/// instead of 159 ms for a 9.8 ms instead of 19.5 ms solve). Systems solved
+/// many times per factorization (ARAP: every iteration of every request)
+/// take [`Simplicial`](FactorLayout::Simplicial); one-solve-per-request
+/// systems leave the choice to faer.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum FactorLayout {
+    /// faer's choice by its flop-ratio heuristic.
+    #[default]
+    Auto,
+    /// Always simplicial.
+    Simplicial,
+}
+
 impl Symbolic {
     /// Analyse the pattern of the symmetric matrix `a` (its lower triangle is read).
-    pub fn analyze(a: SparseColMatRef<'_, usize, f64>) -> Result<Self, SolverError> {
+    pub fn analyze(
+        a: SparseColMatRef<'_, usize, f64>,
+        layout: FactorLayout,
+    ) -> Result<Self, SolverError> {
+        let threshold = match layout {
+            FactorLayout::Auto => SupernodalThreshold::AUTO,
+            FactorLayout::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
+        };
         let sym = factorize_symbolic_cholesky(
             a.symbolic(),
             Side::Lower,
             SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: threshold,
+                ..Default::default()
+            },
         )
         .map_err(|e| SolverError::Construction(format!("{e:?}")))?;
         Ok(Symbolic(Arc::new(sym)))
@@ -212,16 +242,15 @@ impl FixedQuadratic {
         known: &[usize],
         soft: &[(usize, f64)],
     ) -> Result<Self, SolverError> {
-        Self::with_symbolic(q, known, soft, None)
+        Self::with_layout(q, known, soft, FactorLayout::Auto)
     }
 
-    /// As [`new`](Self::new), reusing `symbolic` when it was computed for the
-    /// same `Q` and the same known set (it is recomputed otherwise).
-    pub fn with_symbolic(
+    /// As [`new`](Self::new), with the factor layout chosen by the caller.
+    pub fn with_layout(
         q: SparseColMatRef<'_, usize, f64>,
         known: &[usize],
         soft: &[(usize, f64)],
-        symbolic: Option<Symbolic>,
+        layout: FactorLayout,
     ) -> Result<Self, SolverError> {
         let n = q.nrows();
         debug_assert!(known.windows(2).all(|w| w[0] < w[1]));
@@ -259,10 +288,7 @@ impl FixedQuadratic {
         }
         let base = sparse_from_triplets(free.len(), free.len(), &triplets)?;
         let diag_pos = diagonal_positions(base.as_ref());
-        let symbolic = match symbolic {
-            Some(s) if s.0.nrows() == free.len() => s,
-            _ => Symbolic::analyze(base.as_ref())?,
-        };
+        let symbolic = Symbolic::analyze(base.as_ref(), layout)?;
         let system = base.clone();
         // Placeholder factor; replaced right below by `set_soft`.
         let factor = Cholesky {
