@@ -460,3 +460,38 @@ async fn format_override_and_uploads_of_every_format() {
     assert_eq!(d["vertices"], 4);
     app.stop().await;
 }
+
+/// `roi` at session creation: vertices outside it never move, for every method.
+#[tokio::test]
+async fn roi_keeps_everything_outside_it_at_rest() {
+    let app = spawn_app().await;
+    let rest = rest(&app, "bar").await;
+    for method in ["laplacian", "lse", "arap"] {
+        let s = app
+            .session(
+                json!({"template": "bar", "method": method, "roi": {"box": big_box(0.5, 2.0)}}),
+            )
+            .await;
+        let id = s["id"].as_str().unwrap().to_string();
+        let (_, body) = app
+            .move_ok(
+                &id,
+                &json!({"handles": [{"box": big_box(0.98, 2.0), "translation": [0.2, 0, 0]}]}),
+            )
+            .await;
+        let x = positions(&body);
+        assert!(body["max_constraint_error"].as_f64().unwrap() < 1e-9);
+        let outside = band(&rest, 1, -1.0, 0.5 - 1e-12);
+        assert!(!outside.is_empty());
+        for v in outside {
+            assert_eq!(
+                x[v as usize], rest[v as usize],
+                "{method}: vertex {v} moved"
+            );
+        }
+        let inside = band(&rest, 1, 0.7, 0.9);
+        assert!(inside
+            .iter()
+            .all(|&v| x[v as usize][0] > rest[v as usize][0] + 0.01));
+    }
+}
