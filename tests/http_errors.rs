@@ -727,3 +727,37 @@ async fn underconstrained_lse_is_unsolvable_and_changes_nothing() {
     assert!(p["detail"].as_str().unwrap().contains("non-collinear"));
     assert_eq!(app.state(&id).await, before);
 }
+
+/// Compressed or quantized geometry is refused with a 422 naming the
+/// extension; nothing is stored.
+#[tokio::test]
+async fn unsupported_gltf_extensions_are_named() {
+    let app = spawn_app().await;
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/gltf/TriangleWithoutIndices.gltf"
+    );
+    let base: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    let (_, before) = app.get_json("/v1/templates").await;
+    for ext in [
+        "KHR_draco_mesh_compression",
+        "KHR_mesh_quantization",
+        "EXT_meshopt_compression",
+    ] {
+        let mut doc = base.clone();
+        doc["extensionsUsed"] = json!([ext]);
+        doc["extensionsRequired"] = json!([ext]);
+        let r = app
+            .client
+            .post(app.at("/v1/templates?name=compressed"))
+            .header("content-type", "model/gltf+json")
+            .body(serde_json::to_vec(&doc).unwrap())
+            .send()
+            .await
+            .unwrap();
+        let p = problem(r, 422, "unsupported-mesh").await;
+        assert!(p["detail"].as_str().unwrap().contains(ext), "{p}");
+    }
+    let (_, after) = app.get_json("/v1/templates").await;
+    assert_eq!(before, after);
+}
