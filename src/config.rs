@@ -33,6 +33,8 @@ pub struct Config {
     pub log_format: LogFormat,
     #[serde(deserialize_with = "tokens")]
     pub auth_tokens: Vec<String>,
+    /// gzip answers for clients that send `Accept-Encoding: gzip`.
+    pub compression: bool,
     pub limits: Limits,
     pub sessions: Sessions,
     pub cpu: Cpu,

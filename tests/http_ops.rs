@@ -422,3 +422,31 @@ fn binary_refuses_to_start_with_one_line() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("log_format"));
 }
+
+/// Answers are gzipped only for clients that ask, and only when enabled.
+#[tokio::test]
+async fn gzip_when_asked_and_enabled() {
+    async fn get_glb(app: &TestApp, gzip: bool) -> (String, Vec<u8>) {
+        let mut r = app.client.get(app.at("/v1/templates/bar"));
+        if gzip {
+            r = r.header("accept-encoding", "gzip");
+        }
+        let r = r.send().await.unwrap();
+        assert_eq!(r.status().as_u16(), 200);
+        let enc = header(&r, "content-encoding");
+        (enc, r.bytes().await.unwrap().to_vec())
+    }
+    let app = spawn_app().await;
+    let (enc, plain) = get_glb(&app, false).await;
+    assert_eq!(enc, "");
+    assert_eq!(&plain[..4], b"glTF");
+    let (enc, zipped) = get_glb(&app, true).await;
+    assert_eq!(enc, "gzip");
+    assert_eq!(&zipped[..2], &[0x1f, 0x8b], "gzip magic");
+    assert!(zipped.len() < plain.len());
+
+    let off = spawn_with(|c| c.compression = false).await;
+    let (enc, body) = get_glb(&off, true).await;
+    assert_eq!(enc, "");
+    assert_eq!(body, plain);
+}

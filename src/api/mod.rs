@@ -8,7 +8,8 @@
 //! - [`negotiate`]: `Accept` / `?format=` → GLB, glTF or JSON;
 //! - [`error`]: [`ApiError`], the RFC 9457 problem shape.
 //!
-//! Middleware, outermost first: a tracing span per request (method, path,
+//! Middleware, outermost first: gzip compression when the client asks for it
+//! and `compression` is on, a tracing span per request (method, path,
 //! session, status, latency, Server-Timing), Prometheus request metrics by
 //! route and status, a guard turning any non-problem error answer (405, a
 //! layer's bare status) into problem+json, panic catching (500), the request
@@ -38,6 +39,8 @@ use axum::Router;
 use metrics_exporter_prometheus::{PrometheusBuilder, PrometheusHandle};
 use tower::ServiceBuilder;
 use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::predicate::{DefaultPredicate, Predicate};
+use tower_http::compression::{CompressionLayer, CompressionLevel};
 use tower_http::trace::TraceLayer;
 use tracing::Span;
 
@@ -141,6 +144,21 @@ pub fn app(state: AppState) -> Router {
                     with_timeout(timeout, req, next)
                 })),
         )
+        .layer(compression(cfg.compression))
+}
+
+/// gzip (fastest level) for clients that ask, when `enabled`; outermost, so
+/// the other layers see the uncompressed answer.
+fn compression(enabled: bool) -> CompressionLayer<impl Predicate> {
+    let when = DefaultPredicate::new().and(
+        move |_: StatusCode,
+              _: axum::http::Version,
+              _: &axum::http::HeaderMap,
+              _: &axum::http::Extensions| { enabled },
+    );
+    CompressionLayer::new()
+        .quality(CompressionLevel::Fastest)
+        .compress_when(when)
 }
 
 fn make_span(req: &Request<Body>) -> Span {
