@@ -232,6 +232,29 @@ async fn sessions_and_uploads_survive_a_restart() {
     assert_eq!(v["refactorized"], true);
     assert!(v["max_constraint_error"].as_f64().unwrap() < 1e-9);
     app.stop().await;
+
+    // ARAP continues from the acknowledged positions: the same three moves on
+    // a server that never restarted give the same answer.
+    let twin = spawn_app().await;
+    let s = twin
+        .session(json!({"template": "bar", "method": "arap", "iterations": 3, "anchors": {"box": {"min": [-1, -1, -1], "max": [1, 0.05, 1]}}}))
+        .await;
+    let tid = s["id"].as_str().unwrap().to_string();
+    for t in [[0.2, 0.0, 0.0], [0.3, 0.0, 0.1]] {
+        twin.move_ok(
+            &tid,
+            &json!({"handles": [{"name": "top", "box": top_box(), "translation": t}]}),
+        )
+        .await;
+    }
+    let (_, w) = twin
+        .move_ok(
+            &tid,
+            &json!({"handles": [{"box": top_box(), "translation": [0.1, 0, 0]}]}),
+        )
+        .await;
+    assert!(max_diff(&positions(&v), &positions(&w)) < 1e-12);
+    twin.stop().await;
 }
 
 #[tokio::test]

@@ -212,6 +212,19 @@ impl Deformer {
         })
     }
 
+    /// Continue from `positions` (#V by 3, e.g. a solution acknowledged
+    /// before a restart): the next iterative solve starts there. Refused
+    /// (returns `false`, nothing changes) for a wrong length or a non-finite
+    /// coordinate.
+    pub fn set_positions(&mut self, positions: &[[f64; 3]]) -> bool {
+        let ok = positions.len() == self.current.len()
+            && positions.iter().flatten().all(|c| c.is_finite());
+        if ok {
+            self.current.copy_from_slice(positions);
+        }
+        ok
+    }
+
     /// Forget the current solution: iterative methods restart from rest.
     pub fn reset(&mut self) {
         self.current.clone_from(&self.mesh.positions);

@@ -692,10 +692,19 @@ impl Service {
         let live = guard.live.take();
         let template = slot.template.clone();
         let record = snap.record.clone();
+        let current = snap.positions.clone();
         let weight = spec.weight;
         let job = tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            compute_handles(&template, &record, live, &spec, may_factorize, enc)
+            compute_handles(
+                &template,
+                &record,
+                &current,
+                live,
+                &spec,
+                may_factorize,
+                enc,
+            )
         })
         .await;
         let (live, result) = match job {

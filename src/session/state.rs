@@ -106,11 +106,14 @@ pub struct Computed {
 
 /// Resolve, solve and encode a handle update: the blocking part of
 /// `PUT /handles`. `live` is the session's engine state (built here when
-/// `None`); it is handed back in every case but a panic. `may_factorize`
-/// is false when the memory budget forbids a new factorization.
+/// `None`, continuing from the acknowledged `current` positions so a rebuilt
+/// session — after a restart or eviction — answers as the original would);
+/// it is handed back in every case but a panic. `may_factorize` is false
+/// when the memory budget forbids a new factorization.
 pub fn compute_handles(
     template: &Template,
     record: &SessionRecord,
+    current: &[[f64; 3]],
     live: Option<Live>,
     spec: &HandlesSpec,
     may_factorize: bool,
@@ -130,7 +133,11 @@ pub fn compute_handles(
             ))),
         );
     };
-    let mut live = live.unwrap_or_else(|| Live::new(template, params));
+    let mut live = live.unwrap_or_else(|| {
+        let mut l = Live::new(template, params);
+        l.deformer.set_positions(current);
+        l
+    });
     let c = constraints(
         &record.anchors,
         record.roi.as_deref(),
