@@ -362,7 +362,10 @@ paths:
         Replaces the whole handle set and answers the deformed mesh. When the
         set of constrained vertices and the weights are unchanged, only the
         right-hand sides are rebuilt (`refactorized: false`); otherwise the
-        system is refactorized (`factorize;dur=` in Server-Timing).
+        system is refactorized (`factorize;dur=` in Server-Timing). A new
+        factorization that would not fit in the memory the other sessions
+        leave answers 503 (Retry-After); one larger than the whole budget
+        answers 413 (`factorization-too-large`).
       parameters:
         - $ref: "#/components/parameters/Format"
         - $ref: "#/components/parameters/IfMatch"

@@ -631,8 +631,35 @@ async fn capacity_limits_answer_429_and_503() {
     problem(r, 429, "too-many-sessions").await;
     app.stop().await;
 
-    // Factorization budget: the second session cannot factorize.
-    let app = spawn_with(|c| c.sessions.max_factor_bytes = 1).await;
+    // What one factorized session on `bar` accounts for.
+    let app = spawn_app().await;
+    session(&app).await;
+    let one = app.service.stats().factor_bytes;
+    assert!(one > 0);
+    app.stop().await;
+
+    // A budget smaller than one factorization: 413, refused before the
+    // factor is allocated, and the session is unchanged.
+    let app = spawn_with(|c| c.sessions.max_factor_bytes = 1000).await;
+    let s = app
+        .session(json!({"template": "bar", "method": "laplacian"}))
+        .await;
+    let small = s["id"].as_str().unwrap();
+    let before = app.state(small).await;
+    let r = app
+        .put_handles(
+            small,
+            &json!({"handles": [{"vertices": [5], "translation": [0, 0, 0.1]}]}),
+        )
+        .await;
+    let p = problem(r, 413, "factorization-too-large").await;
+    assert_eq!(p["field"], "/handles");
+    assert_eq!(app.state(small).await, before);
+    assert_eq!(app.service.stats().factor_bytes, 0);
+    app.stop().await;
+
+    // Room for one factorization: the second session must wait (503).
+    let app = spawn_with(|c| c.sessions.max_factor_bytes = one as u64 * 3 / 2).await;
     let a = session(&app).await;
     let b = app
         .session(json!({"template": "bar", "method": "laplacian"}))

@@ -781,6 +781,10 @@ impl PreparedMethod for Arap {
         })
     }
 
+    fn set_factor_limit(&mut self, bytes: usize) {
+        self.system.set_factor_limit(bytes);
+    }
+
     fn factor_bytes(&self) -> usize {
         self.system.bytes()
     }

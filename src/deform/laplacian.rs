@@ -266,6 +266,10 @@ impl PreparedMethod for Laplacian {
         })
     }
 
+    fn set_factor_limit(&mut self, bytes: usize) {
+        self.system.set_factor_limit(bytes);
+    }
+
     fn factor_bytes(&self) -> usize {
         self.system.bytes()
             + self.mapping.as_ref().map_or(0, |p| {

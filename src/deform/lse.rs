@@ -360,6 +360,10 @@ impl PreparedMethod for Lse {
         })
     }
 
+    fn set_factor_limit(&mut self, bytes: usize) {
+        self.system.set_factor_limit(bytes);
+    }
+
     fn factor_bytes(&self) -> usize {
         self.system.bytes()
     }

@@ -105,6 +105,10 @@ pub trait PreparedMethod: Send {
     /// Bytes held by the factorization and the prepared system.
     fn factor_bytes(&self) -> usize;
 
+    /// Refuse later factorizations whose factor values exceed `bytes`
+    /// ([`SolverError::TooLarge`], detected before allocating them).
+    fn set_factor_limit(&mut self, bytes: usize);
+
     /// Stored values of the factor (nnz(L) for a simplicial factor), 0 before `prepare`.
     fn factor_len(&self) -> usize;
 }
@@ -228,6 +232,13 @@ impl Deformer {
     /// Forget the current solution: iterative methods restart from rest.
     pub fn reset(&mut self) {
         self.current.clone_from(&self.mesh.positions);
+    }
+
+    /// Refuse later factorizations whose factor values would exceed `bytes`
+    /// (a memory budget; checked after the symbolic analysis, before the
+    /// numeric factor is allocated). The current factorization is kept.
+    pub fn set_factor_limit(&mut self, bytes: usize) {
+        self.method.set_factor_limit(bytes);
     }
 
     /// Bytes held by the prepared system.

@@ -15,6 +15,8 @@ use crate::deform::solver::{FactorLayout, FixedQuadratic, SolverError, SparseMat
 #[derive(Debug, Default)]
 pub struct KeyedSystem {
     layout: FactorLayout,
+    /// Largest factor (bytes of values) a rebuild may create.
+    max_factor_bytes: Option<usize>,
     prepared: Option<(LayoutKey, FixedQuadratic)>,
     analyses: usize,
     factorizations: usize,
@@ -27,6 +29,12 @@ impl KeyedSystem {
             layout,
             ..Default::default()
         }
+    }
+
+    /// Refuse ([`SolverError::TooLarge`]) later factorizations whose values
+    /// would exceed `bytes`. The current factorization is kept.
+    pub fn set_factor_limit(&mut self, bytes: usize) {
+        self.max_factor_bytes = Some(bytes);
     }
 
     /// Whether the system was prepared for exactly `layout`'s key.
@@ -55,7 +63,8 @@ impl KeyedSystem {
             _ => {
                 drop(previous);
                 self.analyses += 1;
-                FixedQuadratic::with_layout(q.as_ref(), known, soft, self.layout)?
+                let limit = self.max_factor_bytes.unwrap_or(usize::MAX);
+                FixedQuadratic::with_layout(q.as_ref(), known, soft, self.layout, limit)?
             }
         };
         self.factorizations += 1;

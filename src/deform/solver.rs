@@ -40,6 +40,10 @@ pub enum SolverError {
     Construction(String),
     #[error("the solution is not finite")]
     NonFinite,
+    /// The factor would need more memory than allowed (known after the
+    /// symbolic analysis, before any numeric storage is allocated).
+    #[error("the factorization needs {needed} bytes; the limit is {limit}")]
+    TooLarge { needed: usize, limit: usize },
 }
 
 /// Build a square sparse matrix from triplets; duplicates are summed.
@@ -242,15 +246,18 @@ impl FixedQuadratic {
         known: &[usize],
         soft: &[(usize, f64)],
     ) -> Result<Self, SolverError> {
-        Self::with_layout(q, known, soft, FactorLayout::Auto)
+        Self::with_layout(q, known, soft, FactorLayout::Auto, usize::MAX)
     }
 
-    /// As [`new`](Self::new), with the factor layout chosen by the caller.
+    /// As [`new`](Self::new), with the factor layout chosen by the caller, and
+    /// refusing ([`SolverError::TooLarge`]) a factor whose values would take
+    /// more than `max_factor_bytes`.
     pub fn with_layout(
         q: SparseColMatRef<'_, usize, f64>,
         known: &[usize],
         soft: &[(usize, f64)],
         layout: FactorLayout,
+        max_factor_bytes: usize,
     ) -> Result<Self, SolverError> {
         let n = q.nrows();
         debug_assert!(known.windows(2).all(|w| w[0] < w[1]));
@@ -289,6 +296,15 @@ impl FixedQuadratic {
         let base = sparse_from_triplets(free.len(), free.len(), &triplets)?;
         let diag_pos = diagonal_positions(base.as_ref());
         let symbolic = Symbolic::analyze(base.as_ref(), layout)?;
+        let needed = symbolic
+            .factor_len()
+            .saturating_mul(std::mem::size_of::<f64>());
+        if needed > max_factor_bytes {
+            return Err(SolverError::TooLarge {
+                needed,
+                limit: max_factor_bytes,
+            });
+        }
         let system = base.clone();
         // Placeholder factor; replaced right below by `set_soft`.
         let factor = Cholesky {
@@ -624,6 +640,25 @@ mod tests {
         let q = sparse_from_triplets(2, 2, &t).unwrap();
         let e = FixedQuadratic::new(q.as_ref(), &[], &[]).unwrap_err();
         assert_eq!(e, SolverError::NotPositiveDefinite);
+    }
+
+    #[test]
+    fn a_factor_over_the_limit_is_refused_before_allocation() {
+        let q = random_spd(40, 5);
+        let fq = FixedQuadratic::new(q.as_ref(), &[0], &[]).unwrap();
+        let needed = fq.factor_len() * 8;
+        let e = FixedQuadratic::with_layout(q.as_ref(), &[0], &[], FactorLayout::Auto, needed - 1)
+            .unwrap_err();
+        assert_eq!(
+            e,
+            SolverError::TooLarge {
+                needed,
+                limit: needed - 1
+            }
+        );
+        assert!(
+            FixedQuadratic::with_layout(q.as_ref(), &[0], &[], FactorLayout::Auto, needed).is_ok()
+        );
     }
 
     #[test]

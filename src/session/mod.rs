@@ -50,7 +50,7 @@ pub use store::{Store, StoreError};
 pub use template::Template;
 
 use record::{method_name, now_rfc3339, weights_name, LastSolve, TemplateMeta, RECORD_VERSION};
-use state::{compute_handles, elapsed_ms, last_solve};
+use state::{compute_handles, elapsed_ms, last_solve, FactorBudget};
 
 /// Why a service operation failed. The HTTP layer maps each to a status.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -90,6 +90,10 @@ pub enum Error {
     TooManySessions { limit: usize },
     #[error("the factorization memory budget is used up by other sessions; retry later")]
     FactorBudget,
+    #[error(
+        "this constraint set needs a {needed}-byte factorization, more than the whole budget of {limit} bytes"
+    )]
+    FactorTooLarge { needed: u64, limit: u64 },
     #[error("every CPU worker is busy and the queue is full; retry later")]
     Busy,
     #[error("the request ran out of time and changed nothing")]
@@ -688,7 +692,11 @@ impl Service {
             .factor_total
             .load(Ordering::SeqCst)
             .saturating_sub(mine);
-        let may_factorize = others < self.config.sessions.max_factor_bytes;
+        let total = self.config.sessions.max_factor_bytes;
+        let budget = FactorBudget {
+            available: total.saturating_sub(others),
+            total,
+        };
         let live = guard.live.take();
         let template = slot.template.clone();
         let record = snap.record.clone();
@@ -696,15 +704,7 @@ impl Service {
         let weight = spec.weight;
         let job = tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            compute_handles(
-                &template,
-                &record,
-                &current,
-                live,
-                &spec,
-                may_factorize,
-                enc,
-            )
+            compute_handles(&template, &record, &current, live, &spec, budget, enc)
         })
         .await;
         let (live, result) = match job {

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Instant;
 
-use crate::deform::{DeformError, Deformer, LayoutKey, Params};
+use crate::deform::{DeformError, Deformer, LayoutKey, Params, SolverError};
 
 use super::encode::{encode_session, Encoding, SolveFigures};
 use super::record::{LastSolve, SessionRecord};
@@ -104,19 +104,28 @@ pub struct Computed {
     pub body: Vec<u8>,
 }
 
+/// Memory a handle update may spend on a new factorization, in bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct FactorBudget {
+    /// What the other sessions leave of the budget.
+    pub available: u64,
+    /// The whole budget (`sessions.max_factor_bytes`).
+    pub total: u64,
+}
+
 /// Resolve, solve and encode a handle update: the blocking part of
 /// `PUT /handles`. `live` is the session's engine state (built here when
 /// `None`, continuing from the acknowledged `current` positions so a rebuilt
 /// session — after a restart or eviction — answers as the original would);
-/// it is handed back in every case but a panic. `may_factorize` is false
-/// when the memory budget forbids a new factorization.
+/// it is handed back in every case but a panic. `budget` bounds a new
+/// factorization: the bytes left by the other sessions, and the total.
 pub fn compute_handles(
     template: &Template,
     record: &SessionRecord,
     current: &[[f64; 3]],
     live: Option<Live>,
     spec: &HandlesSpec,
-    may_factorize: bool,
+    budget: FactorBudget,
     enc: Encoding,
 ) -> (Option<Live>, Result<Computed, Error>) {
     let rest = &template.mesh.positions;
@@ -149,11 +158,26 @@ pub fn compute_handles(
         Err(e) => return (Some(live), Err(deform_error(e))),
     };
     let key = layout.key();
-    if live.key.as_ref() != Some(&key) && !may_factorize {
+    if live.key.as_ref() != Some(&key) && budget.available == 0 {
         return (Some(live), Err(Error::FactorBudget));
     }
+    // Checked after the symbolic analysis, before the factor is allocated.
+    live.deformer
+        .set_factor_limit(usize::try_from(budget.available).unwrap_or(usize::MAX));
     let outcome = match live.deformer.deform_layout(&layout) {
         Ok(o) => o,
+        Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
+            live.key = None;
+            let e = if needed as u64 <= budget.total {
+                Error::FactorBudget
+            } else {
+                Error::FactorTooLarge {
+                    needed: needed as u64,
+                    limit: budget.total,
+                }
+            };
+            return (Some(live), Err(e));
+        }
         Err(e) => {
             live.key = None;
             return (Some(live), Err(deform_error(e)));
