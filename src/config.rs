@@ -55,6 +55,8 @@ pub struct Limits {
     pub max_body_bytes: usize,
     pub max_vertices: usize,
     pub max_iterations: usize,
+    /// Largest template (welded vertices) an `lse` session may use.
+    pub max_lse_vertices: usize,
     #[serde(deserialize_with = "duration")]
     pub request_timeout: Duration,
 }

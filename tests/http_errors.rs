@@ -254,8 +254,18 @@ async fn invalid_handle_updates_change_nothing() {
 
 #[tokio::test]
 async fn invalid_session_creation() {
-    let app = spawn_with(|c| c.limits.max_iterations = 50).await;
+    let app = spawn_with(|c| {
+        c.limits.max_iterations = 50;
+        c.limits.max_lse_vertices = 1000;
+    })
+    .await;
     let cases: Vec<(Value, u16, &str, Option<&str>)> = vec![
+        (
+            json!({"template": "bar", "method": "lse"}),
+            413,
+            "mesh-too-large",
+            Some("/method"),
+        ),
         (
             json!({"template": "nope"}),
             404,

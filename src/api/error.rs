@@ -213,6 +213,9 @@ pub fn from_service(e: Error, retry: u64) -> ApiError {
         Error::FactorBudget => {
             ApiError::new(S::SERVICE_UNAVAILABLE, "factor-budget", detail).retry_after(retry)
         }
+        Error::TooLargeForMethod { .. } => {
+            ApiError::new(S::PAYLOAD_TOO_LARGE, "mesh-too-large", detail).field("/method")
+        }
         Error::FactorTooLarge { .. } => {
             ApiError::new(S::PAYLOAD_TOO_LARGE, "factorization-too-large", detail).field("/handles")
         }

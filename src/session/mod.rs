@@ -38,6 +38,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use thiserror::Error;
 
 use crate::config::Config;
+use crate::deform::Method;
 use crate::mesh::io::{Format, ImportError};
 use crate::mesh::templates::BUILTIN_IDS;
 
@@ -94,6 +95,12 @@ pub enum Error {
         "this constraint set needs a {needed}-byte factorization, more than the whole budget of {limit} bytes"
     )]
     FactorTooLarge { needed: u64, limit: u64 },
+    #[error("{method} serves meshes of up to {limit} vertices; this one has {vertices}")]
+    TooLargeForMethod {
+        method: &'static str,
+        vertices: usize,
+        limit: usize,
+    },
     #[error("every CPU worker is busy and the queue is full; retry later")]
     Busy,
     #[error("the request ran out of time and changed nothing")]
@@ -538,6 +545,16 @@ impl Service {
                 "tolerance must be a finite number >= 0",
                 "/tolerance".into(),
             ));
+        }
+        // LSE's coupled 3n×3n system grows fastest (bunny, 35k vertices:
+        // a 526 MB factor); refuse it up front on meshes it cannot serve.
+        let lse_limit = self.config.limits.max_lse_vertices;
+        if spec.method == Method::Lse && t.mesh.vertex_count() > lse_limit {
+            return Err(Error::TooLargeForMethod {
+                method: "lse",
+                vertices: t.mesh.vertex_count(),
+                limit: lse_limit,
+            });
         }
         let rest = &t.mesh.positions;
         let sorted = |s: &Selector, at: &str| -> Result<Vec<u32>, Error> {
