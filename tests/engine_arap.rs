@@ -424,19 +424,58 @@ fn naive_laplacian_is_not_rigid() {
     let c = handles_to(&m, &both(&l, &r), |p| apply(&r0, t, p), None);
     let mesh = Arc::new(m.clone());
     let topo = Arc::new(Topology::build(&m));
-    let run = |method| {
+    let run = |method, weights| {
         let params = Params {
             method,
-            weights: Weights::Uniform,
+            weights,
             iterations: 200,
             tolerance: 0.0,
         };
         let mut d = Deformer::new(mesh.clone(), topo.clone(), params);
         max_err(&d.deform(&c).unwrap().solution.positions, &rigid)
     };
-    let naive = run(Method::Laplacian);
-    let arap = run(Method::Arap);
-    // t3_arap.py: the naive Laplacian misses by 0.43 under this motion.
+    // t3_arap.py: the naive (uniform) Laplacian misses by 0.43 under this
+    // motion; its ARAP is the cotangent one.
+    let naive = run(Method::Laplacian, Weights::Uniform);
+    let arap = run(Method::Arap, Weights::Cotangent);
     assert!(naive > 0.1, "naive error {naive}");
     assert!(arap < naive / 10.0, "arap {arap} vs naive {naive}");
+}
+
+/// Uniform weights (w_ij = 1): still exact on translations, still a descent
+/// method, and a different energy from the cotangent one on a bend.
+#[test]
+fn uniform_weights_translate_exactly_and_descend() {
+    use deformd::deform::Weights;
+    let (m, l, r) = strip();
+    let topo = Topology::build(&m);
+    let t = [0.3, -0.1, 0.2];
+    let c = handles_to(
+        &m,
+        &both(&l, &r),
+        |p| [p[0] + t[0], p[1] + t[1], p[2] + t[2]],
+        None,
+    );
+    let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
+    let mut uni = Arap::with_weights(&m, &topo, Weights::Uniform, 10, 0.0);
+    let s = uni.solve(&layout, &m.positions).unwrap();
+    let moved: Vec<[f64; 3]> = m
+        .positions
+        .iter()
+        .map(|p| [p[0] + t[0], p[1] + t[1], p[2] + t[2]])
+        .collect();
+    assert!(max_err(&s.positions, &moved) < 1e-9 * diag(&m.positions));
+
+    let layout = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
+    let mut uni = Arap::with_weights(&m, &topo, Weights::Uniform, 30, 0.0);
+    uni.solve(&layout, &m.positions).unwrap();
+    let h = uni.energy_history().to_vec();
+    assert!(h.windows(2).all(|w| w[1] <= w[0] + 1e-12 * h[0]), "{h:?}");
+    let mut cot = Arap::with_weights(&m, &topo, Weights::Cotangent, 30, 0.0);
+    let sc = cot.solve(&layout, &m.positions).unwrap();
+    let su = uni.solve(&layout, &m.positions).unwrap();
+    assert!(
+        max_err(&sc.positions, &su.positions) > 1e-6,
+        "the weights must matter"
+    );
 }

@@ -6,7 +6,8 @@
 //! `E(V', R) = Σ_i Σ_{j∈N(i)} w_ij ‖(p'_i − p'_j) − R_i (p_i − p_j)‖²`,
 //! summed over *directed* edges (each undirected edge twice, once per end).
 //!
-//! Weights: `w_ij = ½ (cot α_ij + cot β_ij)` **clamped at 0**, CGAL's
+//! Weights: `w_ij = ½ (cot α_ij + cot β_ij)` **clamped at 0** (or `w_ij = 1`
+//! with `Weights::Uniform`, see [`Arap::with_weights`]), CGAL's
 //! convention for `ORIGINAL_ARAP`: with non-negative weights both steps are
 //! descent steps, so the energy never increases (§1.2, §4.4). A clamped
 //! weight is raised to a floor of `1e-12 ×` the mean positive weight instead
@@ -54,7 +55,7 @@ use rayon::prelude::*;
 use crate::deform::operators::cotangent_weights;
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::solver::{sparse_from_triplets, FactorLayout, SparseMatrix};
-use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError};
+use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError, Weights};
 use crate::mesh::{Topology, TriMesh};
 
 /// Vertices per rayon task in the local step, the right-hand side and the energy.
@@ -425,6 +426,20 @@ impl Arap {
     /// `iterations` is the maximum number of local/global iterations (at
     /// least 1 is run), `tolerance` the relative energy change that stops them.
     pub fn new(mesh: &TriMesh, topology: &Topology, iterations: usize, tolerance: f64) -> Self {
+        Self::with_weights(mesh, topology, Weights::Cotangent, iterations, tolerance)
+    }
+
+    /// As [`new`](Self::new), with `Weights::Uniform` giving every edge
+    /// `w_ij = 1` (the umbrella-weighted ARAP energy: non-negative weights,
+    /// so the descent guarantee holds; less faithful to the surface's metric
+    /// on irregular meshes than the cotangent weights).
+    pub fn with_weights(
+        mesh: &TriMesh,
+        topology: &Topology,
+        weights: Weights,
+        iterations: usize,
+        tolerance: f64,
+    ) -> Self {
         let n = mesh.positions.len();
         let rest = mesh.positions.clone();
         let mut offsets = Vec::with_capacity(n + 1);
@@ -440,13 +455,19 @@ impl Arap {
                 .ok()
                 .map(|p| offsets[i] + p)
         };
-        let mut weight = vec![0.0f64; nbr.len()];
-        for (a, b, w) in cotangent_weights(mesh, true) {
-            if let (Some(x), Some(y)) = (slot(a as usize, b), slot(b as usize, a)) {
-                weight[x] = w;
-                weight[y] = w;
+        let weight = match weights {
+            Weights::Uniform => vec![1.0f64; nbr.len()],
+            Weights::Cotangent => {
+                let mut weight = vec![0.0f64; nbr.len()];
+                for (a, b, w) in cotangent_weights(mesh, true) {
+                    if let (Some(x), Some(y)) = (slot(a as usize, b), slot(b as usize, a)) {
+                        weight[x] = w;
+                        weight[y] = w;
+                    }
+                }
+                weight
             }
-        }
+        };
         let (sum, count) = weight
             .iter()
             .filter(|&&w| w > 0.0)

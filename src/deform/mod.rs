@@ -122,9 +122,10 @@ pub fn build_method(
     match params.method {
         Method::Laplacian => Box::new(laplacian::Laplacian::new(mesh, topology, params.weights)),
         Method::Lse => Box::new(lse::Lse::new(mesh, topology, params.weights)),
-        Method::Arap => Box::new(arap::Arap::new(
+        Method::Arap => Box::new(arap::Arap::with_weights(
             mesh,
             topology,
+            params.weights,
             params.iterations,
             params.tolerance,
         )),
