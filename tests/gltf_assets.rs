@@ -982,3 +982,65 @@ fn shared_accessors_strips_tangents_sparse_and_multiple_buffers() {
         Err(ImportError::Gltf(m)) if m.contains("singular")
     ));
 }
+
+/// A tiny document may not declare huge geometry: a sparse-only POSITION
+/// accessor (no bufferView bounds its count) or many instances of one mesh
+/// are refused from the declared counts, before the reader allocates.
+#[test]
+fn declared_geometry_over_the_limit_is_refused_before_reading() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/gltf/TriangleWithoutIndices.gltf"
+    );
+    let base: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+
+    let mut sparse = base.clone();
+    let acc = &mut sparse["accessors"][0];
+    acc.as_object_mut().unwrap().remove("bufferView");
+    acc["count"] = serde_json::json!(400_000_000u64);
+    acc["sparse"] = serde_json::json!({
+        "count": 1,
+        "indices": {"bufferView": 0, "componentType": 5123},
+        "values": {"bufferView": 0}
+    });
+    let t0 = std::time::Instant::now();
+    let e = Asset::import(
+        &serde_json::to_vec(&sparse).unwrap(),
+        Format::Gltf,
+        1_000_000,
+    )
+    .err()
+    .expect("refused");
+    assert!(
+        matches!(
+            e,
+            ImportError::TooManyVertices {
+                count: 400_000_000,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(t0.elapsed().as_secs_f64() < 1.0, "refused without reading");
+
+    let mut instanced = base.clone();
+    let n = 2000;
+    instanced["nodes"] = serde_json::Value::Array(vec![serde_json::json!({"mesh": 0}); n]);
+    instanced["scenes"][0]["nodes"] = serde_json::json!((0..n).collect::<Vec<_>>());
+    let doc = serde_json::to_vec(&instanced).unwrap();
+    let e = Asset::import(&doc, Format::Gltf, 1000)
+        .err()
+        .expect("refused");
+    assert!(
+        matches!(
+            e,
+            ImportError::TooManyVertices {
+                count: 6000,
+                limit: 4000
+            }
+        ),
+        "{e:?}"
+    );
+    // Within the limit the same document imports (each instance its own geometry).
+    assert!(Asset::import(&doc, Format::Gltf, 1500).is_ok());
+}

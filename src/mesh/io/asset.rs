@@ -245,11 +245,13 @@ pub struct Asset {
 
 impl Asset {
     /// Import an uploaded file. `max_vertices` bounds the *welded* vertex
-    /// count ([`ImportError::TooManyVertices`]).
+    /// count ([`ImportError::TooManyVertices`]); a glTF's declared vertices
+    /// (before welding, over all node instances) are also capped at
+    /// `4 × max_vertices` before anything is read.
     pub fn import(bytes: &[u8], format: Format, max_vertices: usize) -> Result<Asset, ImportError> {
         let asset = match format {
-            Format::Glb => Self::from_gltf(gltf_import::read_glb(bytes)?)?,
-            Format::Gltf => Self::from_gltf(gltf_import::read_gltf(bytes)?)?,
+            Format::Glb => Self::from_gltf(gltf_import::read_glb(bytes, max_vertices)?)?,
+            Format::Gltf => Self::from_gltf(gltf_import::read_gltf(bytes, max_vertices)?)?,
             Format::Obj => Self::from_surface(super::obj::read_obj(bytes)?)?,
             Format::Off => Self::from_surface(super::off::read_off(bytes)?)?,
         };

@@ -78,8 +78,18 @@ fn gltf_err(msg: impl Into<String>) -> ImportError {
     ImportError::Gltf(msg.into())
 }
 
-/// Read a binary glTF.
-pub(crate) fn read_glb(bytes: &[u8]) -> Result<Imported, ImportError> {
+/// glTF vertices (before welding) allowed per welded vertex of the limit:
+/// seams and flat shading split a position into a few copies; a document
+/// past this could not weld under the limit anyway. Checked on the accessor
+/// counts before anything is read, so a tiny document that declares huge
+/// (sparse-only or instanced) accessors cannot make the reader allocate.
+pub(crate) const RAW_VERTICES_PER_WELDED: usize = 4;
+
+/// Indices allowed per glTF vertex (a closed triangle mesh has about 6).
+const INDICES_PER_VERTEX: usize = 8;
+
+/// Read a binary glTF whose welded mesh may have up to `max_vertices` vertices.
+pub(crate) fn read_glb(bytes: &[u8], max_vertices: usize) -> Result<Imported, ImportError> {
     if bytes.len() < 20 {
         return Err(gltf_err(format!(
             "GLB is {} bytes; a header and a JSON chunk need at least 20",
@@ -103,16 +113,20 @@ pub(crate) fn read_glb(bytes: &[u8]) -> Result<Imported, ImportError> {
     }
     let glb =
         gltf::binary::Glb::from_slice(&bytes[..length]).map_err(|e| gltf_err(e.to_string()))?;
-    parse(&glb.json, glb.bin.map(|b| b.into_owned()))
+    parse(&glb.json, glb.bin.map(|b| b.into_owned()), max_vertices)
 }
 
 /// Read a `.gltf` JSON document with embedded buffers.
-pub(crate) fn read_gltf(bytes: &[u8]) -> Result<Imported, ImportError> {
+pub(crate) fn read_gltf(bytes: &[u8], max_vertices: usize) -> Result<Imported, ImportError> {
     let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
-    parse(text, None)
+    parse(text, None, max_vertices)
 }
 
-fn parse(json_bytes: &[u8], blob: Option<Vec<u8>>) -> Result<Imported, ImportError> {
+fn parse(
+    json_bytes: &[u8],
+    blob: Option<Vec<u8>>,
+    max_vertices: usize,
+) -> Result<Imported, ImportError> {
     let root: gltf::json::Root =
         gltf::json::deserialize::from_slice(json_bytes).map_err(|e| gltf_err(e.to_string()))?;
     check_accessor_indices(&root)?;
@@ -122,7 +136,7 @@ fn parse(json_bytes: &[u8], blob: Option<Vec<u8>>) -> Result<Imported, ImportErr
     let doc = gltf::Document::from_json(root).map_err(|e| gltf_err(e.to_string()))?;
 
     let buffers = resolve_buffers(&doc, blob)?;
-    let prims = read_scene(&doc, &buffers)?;
+    let prims = read_scene(&doc, &buffers, max_vertices)?;
     if prims.is_empty() {
         return Err(ImportError::NoTriangles);
     }
@@ -414,8 +428,45 @@ fn check_accessor(
     Ok(())
 }
 
+/// Refuse a scene whose primitive instances together declare more glTF
+/// vertices or indices than the limits allow, before reading any of them.
+fn check_scene_size(
+    meshes: &[gltf::Mesh],
+    nodes: &[(usize, usize, Matrix4<f64>)],
+    max_vertices: usize,
+) -> Result<(), ImportError> {
+    let vertex_limit = max_vertices.saturating_mul(RAW_VERTICES_PER_WELDED);
+    let index_limit = vertex_limit.saturating_mul(INDICES_PER_VERTEX);
+    let (mut vertices, mut indices) = (0usize, 0usize);
+    for &(_, mesh, _) in nodes {
+        for prim in meshes.get(mesh).into_iter().flat_map(|m| m.primitives()) {
+            let count = prim
+                .get(&gltf::Semantic::Positions)
+                .map_or(0, |a| a.count());
+            vertices = vertices.saturating_add(count);
+            indices = indices.saturating_add(prim.indices().map_or(count, |a| a.count()));
+        }
+    }
+    if vertices > vertex_limit {
+        return Err(ImportError::TooManyVertices {
+            count: vertices,
+            limit: vertex_limit,
+        });
+    }
+    if indices > index_limit {
+        return Err(gltf_err(format!(
+            "the scene declares {indices} indices; the limit is {index_limit}"
+        )));
+    }
+    Ok(())
+}
+
 /// Read every primitive of every mesh node, in solver order.
-fn read_scene(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Vec<ImportedPrim>, ImportError> {
+fn read_scene(
+    doc: &gltf::Document,
+    buffers: &[Vec<u8>],
+    max_vertices: usize,
+) -> Result<Vec<ImportedPrim>, ImportError> {
     let mut nodes = mesh_nodes(doc)?;
     // Solver order: meshes in document order, then node instances in
     // traversal order (stable sort).
@@ -424,6 +475,7 @@ fn read_scene(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Vec<ImportedP
     let mut previous_mesh = None;
     let mut instance = 0;
     let meshes: Vec<gltf::Mesh> = doc.meshes().collect();
+    check_scene_size(&meshes, &nodes, max_vertices)?;
     for (node, mesh_index, world) in nodes {
         instance = if previous_mesh == Some(mesh_index) {
             instance + 1
