@@ -1004,13 +1004,13 @@ fn declared_geometry_over_the_limit_is_refused_before_reading() {
         "values": {"bufferView": 0}
     });
     let t0 = std::time::Instant::now();
-    let e = Asset::import(
+    let Err(e) = Asset::import(
         &serde_json::to_vec(&sparse).unwrap(),
         Format::Gltf,
         1_000_000,
-    )
-    .err()
-    .expect("refused");
+    ) else {
+        panic!("refused")
+    };
     assert!(
         matches!(
             e,
@@ -1028,9 +1028,9 @@ fn declared_geometry_over_the_limit_is_refused_before_reading() {
     instanced["nodes"] = serde_json::Value::Array(vec![serde_json::json!({"mesh": 0}); n]);
     instanced["scenes"][0]["nodes"] = serde_json::json!((0..n).collect::<Vec<_>>());
     let doc = serde_json::to_vec(&instanced).unwrap();
-    let e = Asset::import(&doc, Format::Gltf, 1000)
-        .err()
-        .expect("refused");
+    let Err(e) = Asset::import(&doc, Format::Gltf, 1000) else {
+        panic!("refused")
+    };
     assert!(
         matches!(
             e,
