@@ -82,6 +82,13 @@ async fn invalid_handle_updates_change_nothing() {
             None,
         ),
         (
+            json!({"handles": [{"vertices": [f0], "translation": [1e39, 0, 0]}]}),
+            422,
+            "out-of-range",
+            Some("/handles/0/translation".into()),
+            None,
+        ),
+        (
             json!({"handles": [{"vertices": [f0], "translation": [0, 0, 1], "transform": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}]}),
             422,
             "ambiguous-target",
@@ -562,6 +569,17 @@ async fn uploads_over_the_limits_or_unreadable() {
         .await
         .unwrap();
     problem(r, 400, "malformed-mesh").await;
+    // 422: a coordinate glTF (f32) could not store.
+    let r = app
+        .client
+        .post(app.at("/v1/templates"))
+        .header("content-type", "model/off")
+        .body("OFF\n3 1 0\n0 0 0\n1e39 0 0\n0 1 0\n3 0 1 2\n")
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 422, "invalid-mesh").await;
+    assert!(p["detail"].as_str().unwrap().contains("f32"), "{p}");
     let r = app
         .client
         .post(app.at("/v1/templates"))

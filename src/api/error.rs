@@ -121,6 +121,8 @@ impl ApiError {
             "empty-selection" => "Empty selection",
             "positions-count" => "Wrong number of positions",
             "non-finite" => "Non-finite number",
+            "out-of-range" => "Coordinate outside the storable range",
+            "factorization-too-large" => "Factorization over the memory budget",
             "stale-revision" => "Stale revision",
             "template-in-use" => "Template in use",
             "handle-on-anchor" => "Handle on an anchored vertex",

@@ -25,12 +25,21 @@ pub enum MeshError {
     },
     #[error("vertex {vertex} has a non-finite coordinate")]
     NonFinite { vertex: usize },
+    /// glTF stores f32: a larger coordinate could not be written back.
+    #[error("vertex {vertex} has a coordinate outside the f32 range glTF stores")]
+    OutOfRange { vertex: usize },
     #[error("face {face} has {corners} corners; only triangles are supported")]
     NotTriangle { face: usize, corners: usize },
     #[error("the mesh has no faces")]
     Empty,
     #[error("every face of the mesh is degenerate (zero area)")]
     AllDegenerate,
+}
+
+/// Whether every coordinate of `p` is finite and fits an f32 (what glTF stores).
+pub fn storable(p: &[f64; 3]) -> bool {
+    p.iter()
+        .all(|c| c.is_finite() && c.abs() <= f32::MAX as f64)
 }
 
 impl TriMesh {
@@ -41,6 +50,9 @@ impl TriMesh {
             .position(|p| p.iter().any(|c| !c.is_finite()))
         {
             return Err(MeshError::NonFinite { vertex: v });
+        }
+        if let Some(v) = positions.iter().position(|p| !storable(p)) {
+            return Err(MeshError::OutOfRange { vertex: v });
         }
         for (f, t) in triangles.iter().enumerate() {
             if let Some(&v) = t.iter().find(|&&v| v as usize >= positions.len()) {
@@ -226,6 +238,11 @@ mod tests {
             TriMesh::new(vec![[0.0, f64::NAN, 0.0]], vec![]),
             Err(MeshError::NonFinite { vertex: 0 })
         );
+        assert_eq!(
+            TriMesh::new(vec![[0.0; 3], [0.0, -1e39, 0.0]], vec![]),
+            Err(MeshError::OutOfRange { vertex: 1 })
+        );
+        assert!(TriMesh::new(vec![[f32::MAX as f64, 0.0, 0.0]], vec![]).is_ok());
     }
 
     #[test]
@@ -254,7 +271,8 @@ mod tests {
 
     #[test]
     fn scale_invariant_tolerance() {
-        for s in [1e-150, 1e-6, 1.0, 1e6, 1e150] {
+        // Up to what glTF's f32 can store (TriMesh::new refuses more).
+        for s in [1e-150, 1e-6, 1.0, 1e6, 1e37] {
             let m = tri(
                 vec![
                     [0.0, 0.0, 0.0],

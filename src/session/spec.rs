@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Error;
 use crate::deform::{Constraints, Method, Weights};
+use crate::mesh::trimesh::storable;
 
 /// A set of solver vertices (API.md "selector").
 #[derive(Debug, Clone, PartialEq)]
@@ -206,6 +207,13 @@ impl Target {
             return Err(Error::invalid(
                 "non-finite",
                 "the target positions are not finite",
+                format!("{at}/{part}"),
+            ));
+        }
+        if !out.iter().all(storable) {
+            return Err(Error::invalid(
+                "out-of-range",
+                "a target coordinate is outside the f32 range glTF stores (|x| <= 3.4e38)",
                 format!("{at}/{part}"),
             ));
         }

@@ -7,7 +7,8 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Instant;
 
-use crate::deform::{DeformError, Deformer, LayoutKey, Params, SolverError};
+use crate::deform::{DeformError, Deformer, LayoutKey, Method, Params, SolverError};
+use crate::mesh::trimesh::storable;
 
 use super::encode::{encode_session, Encoding, SolveFigures};
 use super::record::{LastSolve, SessionRecord};
@@ -155,7 +156,7 @@ pub fn compute_handles(
     );
     let layout = match live.deformer.layout(&c) {
         Ok(l) => l,
-        Err(e) => return (Some(live), Err(deform_error(e))),
+        Err(e) => return (Some(live), Err(deform_error(e, params.method))),
     };
     let key = layout.key();
     if live.key.as_ref() != Some(&key) && budget.available == 0 {
@@ -180,7 +181,7 @@ pub fn compute_handles(
         }
         Err(e) => {
             live.key = None;
-            return (Some(live), Err(deform_error(e)));
+            return (Some(live), Err(deform_error(e, params.method)));
         }
     };
     live.key = Some(key);
@@ -194,6 +195,18 @@ pub fn compute_handles(
             )),
         );
     }
+    if !positions.iter().all(storable) {
+        // Nothing acknowledged: the next solve must start where this one did.
+        live.deformer.set_positions(current);
+        return (
+            Some(live),
+            Err(Error::Invalid {
+                kind: "out-of-range",
+                detail: "the deformed mesh leaves the f32 range glTF stores".into(),
+                field: Some("/handles".into()),
+            }),
+        );
+    }
     let figures = SolveFigures {
         revision: record.revision + 1,
         refactorized: outcome.refactorized,
@@ -202,11 +215,16 @@ pub fn compute_handles(
         iterations: outcome.solution.iterations,
     };
     let mut timings = vec![("solve", outcome.solve_s * 1e3)];
-    timings.push(("factorize", outcome.factorize_s * 1e3));
+    if outcome.refactorized {
+        timings.push(("factorize", outcome.factorize_s * 1e3));
+    }
     let (body, encode_s) =
         match encode_session(template, &record.id, &positions, &figures, &timings, enc) {
             Ok(b) => b,
-            Err(e) => return (Some(live), Err(Error::Internal(e.to_string()))),
+            Err(e) => {
+                live.deformer.set_positions(current);
+                return (Some(live), Err(Error::Internal(e.to_string())));
+            }
         };
     (
         Some(live),
@@ -222,7 +240,7 @@ pub fn compute_handles(
     )
 }
 
-fn deform_error(e: DeformError) -> Error {
+fn deform_error(e: DeformError, method: Method) -> Error {
     match e {
         DeformError::Constraint(c) => Error::Invalid {
             kind: "invalid-constraints",
@@ -231,11 +249,14 @@ fn deform_error(e: DeformError) -> Error {
         },
         DeformError::Solver(s) => Error::Invalid {
             kind: "unsolvable",
-            detail: format!(
-                "the system cannot be solved for these constraints: {s}; \
-                 lse reproduces similarities exactly, so each moving part needs \
-                 at least three non-collinear anchored or handled vertices"
-            ),
+            detail: match method {
+                Method::Lse => format!(
+                    "the system cannot be solved for these constraints: {s}; \
+                     lse reproduces similarities exactly, so each moving part needs \
+                     at least three non-collinear anchored or handled vertices"
+                ),
+                _ => format!("the system cannot be solved for these constraints: {s}"),
+            },
             field: Some("/handles".into()),
         },
     }
