@@ -101,3 +101,20 @@ fn a_smaller_roi_means_a_smaller_system() {
     free.deform(&bottom).unwrap();
     assert!(part.factor_len() < free.factor_len() / 2 + 1);
 }
+
+#[test]
+fn a_handle_outside_the_roi_is_an_error() {
+    let mut d = bar_deformer(Method::Laplacian);
+    let mut c = roi_case(&d);
+    let p = d.mesh().positions.clone();
+    let low = (0..p.len()).find(|&v| p[v][1] < 0.1).unwrap() as u32;
+    c.handles.push((low, [0.0, 0.0, 0.0]));
+    let e = d.deform(&c).unwrap_err();
+    assert_eq!(
+        e,
+        deformd::deform::DeformError::Constraint(
+            deformd::deform::ConstraintError::HandleOutsideRoi { index: low }
+        )
+    );
+    assert_eq!(d.positions(), &p[..], "nothing moved");
+}

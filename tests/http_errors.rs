@@ -816,3 +816,26 @@ async fn unsupported_gltf_extensions_are_named() {
     let (_, after) = app.get_json("/v1/templates").await;
     assert_eq!(before, after);
 }
+
+/// With a roi, everything outside it stays at rest: a handle there is a 409.
+#[tokio::test]
+async fn a_handle_outside_the_roi_conflicts() {
+    let app = spawn_app().await;
+    let s = app
+        .session(json!({"template": "bar", "method": "laplacian", "roi": {"box": {"min": [-1, 0.5, -1], "max": [1, 2, 1]}}}))
+        .await;
+    let id = s["id"].as_str().unwrap().to_string();
+    let before = app.state(&id).await;
+    let outside = (0..before.1.len()).find(|&v| before.1[v][1] < 0.1).unwrap();
+    let inside = (0..before.1.len()).find(|&v| before.1[v][1] > 0.9).unwrap();
+    let r = app
+        .put_handles(
+            &id,
+            &json!({"handles": [{"vertices": [inside], "translation": [0.1, 0, 0]}, {"vertices": [inside, outside], "translation": [0.1, 0, 0]}]}),
+        )
+        .await;
+    let p = problem(r, 409, "handle-outside-roi").await;
+    assert_eq!(p["field"], "/handles/1");
+    assert_eq!(p["index"], outside as u64);
+    assert_eq!(app.state(&id).await, before);
+}

@@ -126,6 +126,7 @@ impl ApiError {
             "stale-revision" => "Stale revision",
             "template-in-use" => "Template in use",
             "handle-on-anchor" => "Handle on an anchored vertex",
+            "handle-outside-roi" => "Handle outside the region of interest",
             "builtin-template" => "Built-in template",
             "mesh-too-large" => "Mesh over the limits",
             "body-too-large" => "Body over the size limit",

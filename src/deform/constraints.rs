@@ -5,7 +5,7 @@
 //! - *handles* go to target positions, hard (exact, eliminated) by default or
 //!   soft (a diagonal weight) when a weight is given;
 //! - a *region of interest*: vertices outside it are fixed at rest and drop out
-//!   of the system.
+//!   of the system (a handle outside it is an error).
 //!
 //! Policy for parts with nothing to hold them: a connected component that has no
 //! anchor, no handle and no vertex outside the ROI would make the system
@@ -40,6 +40,8 @@ pub enum ConstraintError {
     NonFiniteTarget { index: usize },
     #[error("the handle weight must be a finite number > 0")]
     BadWeight,
+    #[error("handle vertex {index} is outside the region of interest")]
+    HandleOutsideRoi { index: u32 },
 }
 
 /// Role of each vertex in the system.
@@ -104,16 +106,18 @@ impl Layout {
         }
         let mut roles = vec![Role::Free; n];
         let mut target = vec![[0.0; 3]; n];
+        let mut inside_roi = None;
         if let Some(roi) = &c.roi {
             let mut inside = vec![false; n];
             for &i in roi {
                 inside[check(i)?] = true;
             }
-            for (r, ins) in roles.iter_mut().zip(inside) {
+            for (r, &ins) in roles.iter_mut().zip(&inside) {
                 if !ins {
                     *r = Role::Rest;
                 }
             }
+            inside_roi = Some(inside);
         }
         for &a in &c.anchors {
             roles[check(a)?] = Role::Rest;
@@ -125,6 +129,9 @@ impl Layout {
         };
         for (h, &(v, t)) in c.handles.iter().enumerate() {
             let v = check(v)?;
+            if inside_roi.as_ref().is_some_and(|inside| !inside[v]) {
+                return Err(ConstraintError::HandleOutsideRoi { index: v as u32 });
+            }
             if t.iter().any(|x| !x.is_finite()) {
                 return Err(ConstraintError::NonFiniteTarget { index: h });
             }

@@ -239,6 +239,7 @@ fn apply_column_major(m: &[f64; 16], p: [f64; 3]) -> [f64; 3] {
 pub fn resolve_handles(
     rest: &[[f64; 3]],
     anchors: &[u32],
+    roi: Option<&[u32]>,
     spec: &HandlesSpec,
 ) -> Result<Vec<ResolvedHandle>, Error> {
     if let Some(w) = spec.weight {
@@ -256,10 +257,33 @@ pub fn resolve_handles(
             *x = true;
         }
     }
+    // Outside the ROI every vertex stays at rest, so a handle there would
+    // contradict the session's own region.
+    let inside_roi = roi.map(|r| {
+        let mut inside = vec![false; rest.len()];
+        for &v in r {
+            if let Some(x) = inside.get_mut(v as usize) {
+                *x = true;
+            }
+        }
+        inside
+    });
     let mut out = Vec::with_capacity(spec.handles.len());
     for (i, h) in spec.handles.iter().enumerate() {
         let at = format!("/handles/{i}");
         let vertices = h.selector.resolve(rest, &at)?;
+        if let Some(inside) = &inside_roi {
+            if let Some(&v) = vertices.iter().find(|&&v| !inside[v as usize]) {
+                return Err(Error::Conflict {
+                    kind: "handle-outside-roi",
+                    detail: format!(
+                        "handle {i} selects vertex {v}, which is outside this session's roi"
+                    ),
+                    field: Some(at),
+                    index: Some(v as u64),
+                });
+            }
+        }
         if let Some(&v) = vertices.iter().find(|&&v| anchored[v as usize]) {
             return Err(Error::Conflict {
                 kind: "handle-on-anchor",
@@ -390,16 +414,16 @@ mod tests {
             weight: None,
         };
         assert!(matches!(
-            resolve_handles(&rest, &[0], &spec),
+            resolve_handles(&rest, &[0], None, &spec),
             Err(Error::Conflict { index: Some(0), .. })
         ));
-        let r = resolve_handles(&rest, &[5], &spec).unwrap();
+        let r = resolve_handles(&rest, &[5], None, &spec).unwrap();
         let c = constraints(&[5], None, &r, None);
         assert_eq!(c.handles, vec![(0, [1.0, 0.0, 0.0])]);
         let bad = HandlesSpec {
             weight: Some(-1.0),
             ..spec
         };
-        assert!(resolve_handles(&rest, &[], &bad).is_err());
+        assert!(resolve_handles(&rest, &[], None, &bad).is_err());
     }
 }

@@ -130,7 +130,7 @@ pub fn compute_handles(
     enc: Encoding,
 ) -> (Option<Live>, Result<Computed, Error>) {
     let rest = &template.mesh.positions;
-    let handles = match resolve_handles(rest, &record.anchors, spec) {
+    let handles = match resolve_handles(rest, &record.anchors, record.roi.as_deref(), spec) {
         Ok(h) => h,
         Err(e) => return (live, Err(e)),
     };
