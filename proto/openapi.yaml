@@ -559,10 +559,10 @@ components:
       name: If-Match
       in: header
       required: false
-      description: 'The revision the client last saw, as an entity tag: `"3"` (or `W/"3"`; `*` matches any). Stale: 412 and nothing changes. Not an entity tag: 400.'
+      description: 'The revision the client last saw, as an entity tag `"3"`, or a list `"2", "3"` that matches when any tag does; `*` matches any. Comparison is strong: a weak tag `W/"3"` never matches. Stale: 412 and nothing changes. Not an entity tag: 400.'
       schema:
         type: string
-        pattern: '^(\*|(W/)?"[0-9]{1,18}")$'
+        pattern: '^(\*|(W/)?"[0-9]{1,18}"(, *(W/)?"[0-9]{1,18}")*)$'
       examples:
         revision:
           value: '"0"'

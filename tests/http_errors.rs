@@ -247,8 +247,18 @@ async fn invalid_handle_updates_change_nothing() {
         .unwrap();
     problem(r, 412, "stale-revision").await;
     assert_eq!(app.state(&id).await, before);
+    // A weak tag never matches (If-Match compares strongly).
     let r = put(&app, &id)
-        .header("if-match", "\"1\"")
+        .header("if-match", "W/\"1\"")
+        .json(&ok)
+        .send()
+        .await
+        .unwrap();
+    problem(r, 412, "stale-revision").await;
+    assert_eq!(app.state(&id).await, before);
+    // A list matches when any of its tags does.
+    let r = put(&app, &id)
+        .header("if-match", "\"0\", \"1\"")
         .header("accept", "application/json")
         .json(&ok)
         .send()

@@ -131,9 +131,11 @@ impl<S: Send + Sync> FromRequestParts<S> for QueryMap {
     }
 }
 
-/// The revision named by `If-Match`: `None` when absent or `*`.
-/// A value that is not `"<revision>"` (or `W/"<revision>"`) is a 400.
-pub fn if_match(h: &HeaderMap) -> Result<Option<u64>, ApiError> {
+/// The revisions named by `If-Match`: `None` when absent or `*`, else the
+/// strong tags `"<revision>"` of its list. Weak tags (`W/"n"`) are kept out:
+/// If-Match uses strong comparison (RFC 9110 §13.1.1), so they never match.
+/// A value that is not an entity-tag list is a 400.
+pub fn if_match(h: &HeaderMap) -> Result<Option<Vec<u64>>, ApiError> {
     let Some(v) = h.get(header::IF_MATCH) else {
         return Ok(None);
     };
@@ -143,14 +145,22 @@ pub fn if_match(h: &HeaderMap) -> Result<Option<u64>, ApiError> {
     if s == "*" {
         return Ok(None);
     }
-    // Several tags: the request matches when any one does; take the first.
-    let first = s.split(',').next().unwrap_or("").trim();
-    let tag = first.strip_prefix("W/").unwrap_or(first);
-    let inner = tag
-        .strip_prefix('"')
-        .and_then(|t| t.strip_suffix('"'))
-        .ok_or_else(bad)?;
-    inner.parse::<u64>().map(Some).map_err(|_| bad())
+    let mut strong = Vec::new();
+    for tag in s.split(',').map(str::trim) {
+        let (weak, quoted) = match tag.strip_prefix("W/") {
+            Some(t) => (true, t),
+            None => (false, tag),
+        };
+        let inner = quoted
+            .strip_prefix('"')
+            .and_then(|t| t.strip_suffix('"'))
+            .ok_or_else(bad)?;
+        let revision = inner.parse::<u64>().map_err(|_| bad())?;
+        if !weak {
+            strong.push(revision);
+        }
+    }
+    Ok(Some(strong))
 }
 
 #[cfg(test)]
@@ -167,8 +177,9 @@ mod tests {
     #[test]
     fn if_match_forms() {
         assert_eq!(if_match(&HeaderMap::new()).unwrap(), None);
-        assert_eq!(if_match(&h("\"7\"")).unwrap(), Some(7));
-        assert_eq!(if_match(&h("W/\"3\"")).unwrap(), Some(3));
+        assert_eq!(if_match(&h("\"7\"")).unwrap(), Some(vec![7]));
+        assert_eq!(if_match(&h("\"0\", \"1\"")).unwrap(), Some(vec![0, 1]));
+        assert_eq!(if_match(&h("W/\"3\"")).unwrap(), Some(vec![]));
         assert_eq!(if_match(&h("*")).unwrap(), None);
         assert_eq!(
             if_match(&h("7")).unwrap_err().status,

@@ -69,8 +69,8 @@ pub enum Error {
         field: Option<String>,
         index: Option<u64>,
     },
-    #[error("revision {given} is stale: the session is at revision {current}")]
-    StaleRevision { current: u64, given: u64 },
+    #[error("If-Match names revision(s) {given:?} (strong tags only); the session is at revision {current}")]
+    StaleRevision { current: u64, given: Vec<u64> },
     #[error("{detail}")]
     Invalid {
         kind: &'static str,
@@ -662,7 +662,7 @@ impl Service {
         self: &Arc<Self>,
         id: &str,
         spec: HandlesSpec,
-        if_match: Option<u64>,
+        if_match: Option<Vec<u64>>,
         enc: Encoding,
         deadline: Instant,
     ) -> Result<Answer, Error> {
@@ -680,7 +680,7 @@ impl Service {
         self: Arc<Self>,
         slot: Arc<Slot>,
         spec: HandlesSpec,
-        if_match: Option<u64>,
+        if_match: Option<Vec<u64>>,
         enc: Encoding,
         deadline: Instant,
     ) -> Result<Answer, Error> {
@@ -695,7 +695,7 @@ impl Service {
         }
         let snap = slot.snapshot();
         if let Some(given) = if_match {
-            if given != snap.record.revision {
+            if !given.contains(&snap.record.revision) {
                 return Err(Error::StaleRevision {
                     current: snap.record.revision,
                     given,
