@@ -849,3 +849,36 @@ async fn a_handle_outside_the_roi_conflicts() {
     assert_eq!(p["index"], outside as u64);
     assert_eq!(app.state(&id).await, before);
 }
+
+/// The deadline counts from arrival: a body that trickles in past the
+/// request timeout is answered 503 "timeout", and the update is not applied
+/// afterwards either.
+#[tokio::test]
+async fn a_slow_body_times_out_and_changes_nothing() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let app =
+        spawn_with(|c| c.limits.request_timeout = std::time::Duration::from_millis(300)).await;
+    let id = session(&app).await;
+    let before = app.state(&id).await;
+    let body = serde_json::to_vec(
+        &json!({"handles": [{"box": {"min": [-1, 0.95, -1], "max": [1, 2, 1]}, "translation": [0.3, 0, 0]}]}),
+    )
+    .unwrap();
+    let addr = app.url.trim_start_matches("http://").to_string();
+    let mut tcp = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    let head = format!(
+        "PUT /v1/sessions/{id}/handles?format=json HTTP/1.1\r\nhost: {addr}\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+        body.len()
+    );
+    tcp.write_all(head.as_bytes()).await.unwrap();
+    tcp.write_all(&body[..10]).await.unwrap();
+    // Past the 300 ms timeout but within its 500 ms grace.
+    tokio::time::sleep(std::time::Duration::from_millis(450)).await;
+    tcp.write_all(&body[10..]).await.unwrap();
+    let mut answer = String::new();
+    tcp.read_to_string(&mut answer).await.unwrap();
+    assert!(answer.starts_with("HTTP/1.1 503"), "{answer}");
+    assert!(answer.contains("/problems/timeout"), "{answer}");
+    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+    assert_eq!(app.state(&id).await, before);
+}

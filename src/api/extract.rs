@@ -3,6 +3,7 @@
 //! `If-Match` header.
 
 use std::collections::HashMap;
+use std::time::Instant;
 
 use axum::body::Bytes;
 use axum::extract::{FromRequest, FromRequestParts, Path, Query, Request};
@@ -128,6 +129,26 @@ impl<S: Send + Sync> FromRequestParts<S> for QueryMap {
             .map_err(|r| {
                 ApiError::bad_request(format!("bad query string: {}", r.body_text())).field("query")
             })
+    }
+}
+
+/// When a request's work must be done. The timeout middleware sets it on
+/// arrival, before the body is read, so the service's own deadline and the
+/// outer timeout (this plus a grace) count from the same instant: the outer
+/// one cannot answer "timeout, nothing changed" while the service, still
+/// within its deadline, goes on to commit.
+#[derive(Debug, Clone, Copy)]
+pub struct Deadline(pub Instant);
+
+impl<S: Send + Sync> FromRequestParts<S> for Deadline {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
+        parts
+            .extensions
+            .get::<Deadline>()
+            .copied()
+            .ok_or_else(|| ApiError::internal("the request has no deadline"))
     }
 }
 

@@ -124,7 +124,7 @@ pub fn app(state: AppState) -> Router {
             .route("/debug/hold", post(routes::debug_hold))
             .route("/debug/cpu", get(routes::debug_cpu));
     }
-    let timeout = cfg.limits.request_timeout + TIMEOUT_GRACE;
+    let timeout = cfg.limits.request_timeout;
     r.fallback(routes::not_found)
         .with_state(state)
         .layer(DefaultBodyLimit::max(cfg.limits.max_body_bytes))
@@ -246,7 +246,12 @@ fn on_panic(p: Box<dyn std::any::Any + Send + 'static>) -> Response {
         .into_response()
 }
 
-async fn with_timeout(limit: Duration, req: Request, next: Next) -> Response {
+/// Give the request its [`Deadline`](extract::Deadline) (`limit` from now)
+/// and answer 503 if it is still running `TIMEOUT_GRACE` after it.
+async fn with_timeout(limit: Duration, mut req: Request, next: Next) -> Response {
+    req.extensions_mut()
+        .insert(extract::Deadline(Instant::now() + limit));
+    let limit = limit + TIMEOUT_GRACE;
     match tokio::time::timeout(limit, next.run(req)).await {
         Ok(r) => r,
         Err(_) => ApiError::new(

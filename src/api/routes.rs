@@ -2,7 +2,7 @@
 //! headers) to [`Service`] calls and back. No CPU-heavy work here.
 
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use axum::extract::State;
 use axum::http::{header, HeaderMap, HeaderName, HeaderValue, StatusCode};
@@ -11,7 +11,7 @@ use axum::Json;
 use serde::Serialize;
 
 use super::error::{from_service, ApiError};
-use super::extract::{if_match, Id, JsonBody, QueryMap, RawBody};
+use super::extract::{if_match, Deadline, Id, JsonBody, QueryMap, RawBody};
 use super::negotiate::negotiate;
 use super::parse;
 use super::AppState;
@@ -25,10 +25,6 @@ type ApiResult = Result<Response, ApiError>;
 impl AppState {
     fn err(&self, e: Error) -> ApiError {
         from_service(e, self.service.config().cpu.retry_after_s)
-    }
-
-    fn deadline(&self) -> Instant {
-        Instant::now() + self.service.config().limits.request_timeout
     }
 
     fn svc(&self) -> &Arc<Service> {
@@ -237,6 +233,7 @@ pub async fn list_templates(State(st): State<AppState>) -> ApiResult {
 
 pub async fn upload_template(
     State(st): State<AppState>,
+    Deadline(deadline): Deadline,
     QueryMap(q): QueryMap,
     body: RawBody,
 ) -> ApiResult {
@@ -251,7 +248,7 @@ pub async fn upload_template(
             q.get("name").cloned(),
             body.content_type,
             body.bytes,
-            st.deadline(),
+            deadline,
         )
         .await
         .map_err(|e| st.err(e))?;
@@ -264,6 +261,7 @@ pub async fn upload_template(
 
 pub async fn get_template(
     State(st): State<AppState>,
+    Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
     h: HeaderMap,
@@ -271,7 +269,7 @@ pub async fn get_template(
     let enc = negotiate(&h, &q)?;
     let a = st
         .svc()
-        .template_mesh(&id, enc, st.deadline())
+        .template_mesh(&id, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, false))
@@ -307,6 +305,7 @@ pub async fn delete_session(State(st): State<AppState>, Id(id): Id) -> ApiResult
 
 pub async fn get_mesh(
     State(st): State<AppState>,
+    Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
     h: HeaderMap,
@@ -318,7 +317,7 @@ pub async fn get_mesh(
     }
     let a = st
         .svc()
-        .session_mesh(&id, enc, st.deadline())
+        .session_mesh(&id, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, true))
@@ -326,6 +325,7 @@ pub async fn get_mesh(
 
 pub async fn put_handles(
     State(st): State<AppState>,
+    Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
     h: HeaderMap,
@@ -336,7 +336,7 @@ pub async fn put_handles(
     let spec = parse::handles_update(&v)?;
     let a = st
         .svc()
-        .set_handles(&id, spec, expected, enc, st.deadline())
+        .set_handles(&id, spec, expected, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, true))
@@ -371,7 +371,11 @@ pub async fn debug_panic() -> Response {
     panic!("panic requested through /debug/panic");
 }
 
-pub async fn debug_hold(State(st): State<AppState>, QueryMap(q): QueryMap) -> ApiResult {
+pub async fn debug_hold(
+    State(st): State<AppState>,
+    Deadline(deadline): Deadline,
+    QueryMap(q): QueryMap,
+) -> ApiResult {
     let ms: u64 = q
         .get("ms")
         .and_then(|m| m.parse().ok())
@@ -380,7 +384,7 @@ pub async fn debug_hold(State(st): State<AppState>, QueryMap(q): QueryMap) -> Ap
     let permit = st
         .service
         .cpu()
-        .acquire(st.deadline())
+        .acquire(deadline)
         .await
         .map_err(|e| st.err(e.into()))?;
     tokio::time::sleep(Duration::from_millis(ms)).await;
