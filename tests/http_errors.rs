@@ -882,3 +882,52 @@ async fn a_slow_body_times_out_and_changes_nothing() {
     tokio::time::sleep(std::time::Duration::from_millis(500)).await;
     assert_eq!(app.state(&id).await, before);
 }
+
+/// Concurrent first solves cannot each spend the same free budget: with room
+/// for two factorizations, six sessions factorizing at once leave at most two
+/// factorized, the others answered 503, and the total within the budget.
+#[tokio::test]
+async fn the_factor_budget_holds_under_concurrency() {
+    let app = spawn_app().await;
+    session(&app).await;
+    let one = app.service.stats().factor_bytes;
+    app.stop().await;
+
+    let budget = one * 5 / 2;
+    let app = spawn_with(|c| {
+        c.sessions.max_factor_bytes = budget;
+        c.cpu.max_inflight = 8;
+    })
+    .await;
+    let mut ids = Vec::new();
+    for _ in 0..6 {
+        let s = app
+            .session(json!({"template": "bar", "method": "laplacian", "anchors": {"box": {"min": [-1, -1, -1], "max": [1, 0.05, 1]}}}))
+            .await;
+        ids.push(s["id"].as_str().unwrap().to_string());
+    }
+    let body = json!({"handles": [{"box": {"min": [-1, 0.95, -1], "max": [1, 2, 1]}, "translation": [0.1, 0, 0]}]});
+    let answers = futures_statuses(&app, &ids, &body).await;
+    let ok = answers.iter().filter(|&&s| s == 200).count();
+    assert!((1..=2).contains(&ok), "{answers:?}");
+    assert!(answers.iter().all(|&s| s == 200 || s == 503), "{answers:?}");
+    assert!(app.service.stats().factor_bytes <= budget);
+}
+
+async fn futures_statuses(app: &TestApp, ids: &[String], body: &Value) -> Vec<u16> {
+    let handles: Vec<_> = ids
+        .iter()
+        .map(|id| {
+            let req = app
+                .client
+                .put(app.at(&format!("/v1/sessions/{id}/handles?format=json")))
+                .json(body);
+            tokio::spawn(async move { req.send().await.unwrap().status().as_u16() })
+        })
+        .collect();
+    let mut out = Vec::new();
+    for h in handles {
+        out.push(h.await.unwrap());
+    }
+    out
+}

@@ -270,11 +270,10 @@ impl PreparedMethod for Laplacian {
         self.system.set_factor_limit(bytes);
     }
 
+    /// The prepared system as the memory budget counts it (the per-layout
+    /// maps are O(#constrained) and left out, so this equals the limit check).
     fn factor_bytes(&self) -> usize {
         self.system.bytes()
-            + self.mapping.as_ref().map_or(0, |p| {
-                (p.known_buf.nrows() + p.soft_buf.nrows()) * 24 + p.sources.len() * 16
-            })
     }
 
     fn factor_len(&self) -> usize {

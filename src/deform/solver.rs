@@ -40,8 +40,9 @@ pub enum SolverError {
     Construction(String),
     #[error("the solution is not finite")]
     NonFinite,
-    /// The factor would need more memory than allowed (known after the
-    /// symbolic analysis, before any numeric storage is allocated).
+    /// The prepared system would need more memory than allowed: factor
+    /// values, workspace and assembled matrices, known after the symbolic
+    /// analysis and before the factor is allocated.
     #[error("the factorization needs {needed} bytes; the limit is {limit}")]
     TooLarge { needed: usize, limit: usize },
 }
@@ -250,8 +251,8 @@ impl FixedQuadratic {
     }
 
     /// As [`new`](Self::new), with the factor layout chosen by the caller, and
-    /// refusing ([`SolverError::TooLarge`]) a factor whose values would take
-    /// more than `max_factor_bytes`.
+    /// refusing ([`SolverError::TooLarge`]) a system that would take more than
+    /// `max_factor_bytes` (as [`bytes`](Self::bytes) counts them).
     pub fn with_layout(
         q: SparseColMatRef<'_, usize, f64>,
         known: &[usize],
@@ -296,9 +297,20 @@ impl FixedQuadratic {
         let base = sparse_from_triplets(free.len(), free.len(), &triplets)?;
         let diag_pos = diagonal_positions(base.as_ref());
         let symbolic = Symbolic::analyze(base.as_ref(), layout)?;
-        let needed = symbolic
-            .factor_len()
-            .saturating_mul(std::mem::size_of::<f64>());
+        let work = StackReq::any_of(&[
+            symbolic
+                .0
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            symbolic.0.solve_in_place_scratch::<f64>(MAX_RHS, Par::Seq),
+        ]);
+        // What `bytes()` will account, known before the factor is allocated.
+        let needed = system_bytes(
+            symbolic.factor_len(),
+            work.size_bytes(),
+            &base,
+            coupling.len(),
+            n,
+        );
         if needed > max_factor_bytes {
             return Err(SolverError::TooLarge {
                 needed,
@@ -309,12 +321,7 @@ impl FixedQuadratic {
         // Placeholder factor; replaced right below by `set_soft`.
         let factor = Cholesky {
             values: vec![0.0; symbolic.0.len_val()],
-            work: MemBuffer::new(StackReq::any_of(&[
-                symbolic
-                    .0
-                    .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-                symbolic.0.solve_in_place_scratch::<f64>(MAX_RHS, Par::Seq),
-            ])),
+            work: MemBuffer::new(work),
             symbolic,
         };
         let mut this = FixedQuadratic {
@@ -439,13 +446,27 @@ impl FixedQuadratic {
 
     /// Bytes held by the factorization, the assembled system and the maps.
     pub fn bytes(&self) -> usize {
-        let mat = |m: &SparseMatrix| m.compute_nnz() * 16 + (m.ncols() + 1) * 8;
-        self.factor.bytes()
-            + mat(&self.base)
-            + mat(&self.system)
-            + self.coupling.len() * 16
-            + self.n * 12
+        system_bytes(
+            self.factor.values.len(),
+            self.factor.work.len(),
+            &self.base,
+            self.coupling.len(),
+            self.n,
+        )
     }
+}
+
+/// Bytes of a [`FixedQuadratic`]: factor values, workspace, the assembled
+/// system twice (base and with soft weights), the coupling and the index maps.
+fn system_bytes(
+    factor_len: usize,
+    work_bytes: usize,
+    base: &SparseMatrix,
+    coupling: usize,
+    n: usize,
+) -> usize {
+    let mat = base.compute_nnz() * 16 + (base.ncols() + 1) * 8;
+    factor_len * std::mem::size_of::<f64>() + work_bytes + 2 * mat + coupling * 16 + n * 12
 }
 
 fn diagonal_positions(a: SparseColMatRef<'_, usize, f64>) -> Vec<usize> {
@@ -646,7 +667,7 @@ mod tests {
     fn a_factor_over_the_limit_is_refused_before_allocation() {
         let q = random_spd(40, 5);
         let fq = FixedQuadratic::new(q.as_ref(), &[0], &[]).unwrap();
-        let needed = fq.factor_len() * 8;
+        let needed = fq.bytes();
         let e = FixedQuadratic::with_layout(q.as_ref(), &[0], &[], FactorLayout::Auto, needed - 1)
             .unwrap_err();
         assert_eq!(

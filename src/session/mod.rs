@@ -177,6 +177,8 @@ pub struct Service {
     store: Store,
     cpu: CpuPool,
     factor_total: AtomicU64,
+    /// Serialises new factorizations against the budget (see `FactorBudget`).
+    factor_gate: std::sync::Mutex<()>,
     loaded: AtomicBool,
     draining: AtomicBool,
     next_seq: AtomicU64,
@@ -209,6 +211,7 @@ impl Service {
             store,
             cpu,
             factor_total: AtomicU64::new(0),
+            factor_gate: std::sync::Mutex::new(()),
             loaded: AtomicBool::new(false),
             draining: AtomicBool::new(false),
             next_seq: AtomicU64::new(1),
@@ -357,13 +360,7 @@ impl Service {
 
     /// Set a slot's accounted factor bytes, keeping the total in step.
     fn account(&self, slot: &Slot, bytes: usize) {
-        let old = slot.factor_bytes.swap(bytes, Ordering::SeqCst) as u64;
-        let new = bytes as u64;
-        if new >= old {
-            self.factor_total.fetch_add(new - old, Ordering::SeqCst);
-        } else {
-            self.factor_total.fetch_sub(old - new, Ordering::SeqCst);
-        }
+        state::account(&self.factor_total, &slot.factor_bytes, bytes);
         self.publish_gauges();
     }
 
@@ -704,24 +701,28 @@ impl Service {
         }
         let permit = self.cpu.acquire(deadline).await?;
         let wait_ms = elapsed_ms(t0);
-        let mine = slot.factor_bytes.load(Ordering::SeqCst) as u64;
-        let others = self
-            .factor_total
-            .load(Ordering::SeqCst)
-            .saturating_sub(mine);
-        let total = self.config.sessions.max_factor_bytes;
-        let budget = FactorBudget {
-            available: total.saturating_sub(others),
-            total,
-        };
         let live = guard.live.take();
-        let template = slot.template.clone();
         let record = snap.record.clone();
         let current = snap.positions.clone();
         let weight = spec.weight;
+        let (svc, job_slot) = (self.clone(), slot.clone());
         let job = tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            compute_handles(&template, &record, &current, live, &spec, budget, enc)
+            let budget = FactorBudget {
+                total: svc.config.sessions.max_factor_bytes,
+                used: &svc.factor_total,
+                mine: &job_slot.factor_bytes,
+                gate: &svc.factor_gate,
+            };
+            compute_handles(
+                &job_slot.template,
+                &record,
+                &current,
+                live,
+                &spec,
+                &budget,
+                enc,
+            )
         })
         .await;
         let (live, result) = match job {

@@ -4,7 +4,7 @@
 //! factorization: a cache, rebuilt from the record when missing).
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
 use crate::deform::{DeformError, Deformer, LayoutKey, Method, Params, SolverError};
@@ -105,13 +105,90 @@ pub struct Computed {
     pub body: Vec<u8>,
 }
 
-/// Memory a handle update may spend on a new factorization, in bytes.
-#[derive(Debug, Clone, Copy)]
-pub struct FactorBudget {
-    /// What the other sessions leave of the budget.
-    pub available: u64,
+/// The factorization memory budget as one handle update sees it.
+///
+/// A request that may factorize holds `gate` from reading what is left until
+/// its new factor is accounted, so concurrent first solves of different
+/// sessions cannot each spend the same free budget.
+pub struct FactorBudget<'a> {
     /// The whole budget (`sessions.max_factor_bytes`).
     pub total: u64,
+    /// Sum of every session's accounted factor bytes.
+    pub used: &'a AtomicU64,
+    /// This session's share of `used`.
+    pub mine: &'a AtomicUsize,
+    pub gate: &'a Mutex<()>,
+}
+
+impl FactorBudget<'_> {
+    /// What the other sessions leave.
+    fn available(&self) -> u64 {
+        let mine = self.mine.load(Ordering::SeqCst) as u64;
+        let others = self.used.load(Ordering::SeqCst).saturating_sub(mine);
+        self.total.saturating_sub(others)
+    }
+
+    /// Account this session at `bytes`.
+    pub fn account(&self, bytes: usize) {
+        account(self.used, self.mine, bytes);
+    }
+}
+
+/// Set a session's accounted factor bytes (`mine`), keeping the total (`used`) in step.
+pub fn account(used: &AtomicU64, mine: &AtomicUsize, bytes: usize) {
+    let old = mine.swap(bytes, Ordering::SeqCst) as u64;
+    let new = bytes as u64;
+    if new >= old {
+        used.fetch_add(new - old, Ordering::SeqCst);
+    } else {
+        used.fetch_sub(old - new, Ordering::SeqCst);
+    }
+}
+
+/// Prepare and solve `layout`; a new factorization happens under the
+/// budget's gate, sized to what the other sessions leave, and is accounted
+/// before the gate opens.
+fn solve_within_budget(
+    live: &mut Live,
+    layout: &crate::deform::Layout,
+    key: LayoutKey,
+    budget: &FactorBudget,
+    method: Method,
+) -> Result<crate::deform::Outcome, Error> {
+    if live.key.as_ref() == Some(&key) {
+        return live
+            .deformer
+            .deform_layout(layout)
+            .map_err(|e| deform_error(e, method));
+    }
+    let _gate = budget.gate.lock().unwrap_or_else(|p| p.into_inner());
+    let available = budget.available();
+    if available == 0 {
+        return Err(Error::FactorBudget);
+    }
+    // Checked after the symbolic analysis, before the factor is allocated.
+    live.deformer
+        .set_factor_limit(usize::try_from(available).unwrap_or(usize::MAX));
+    live.key = None;
+    let outcome = live.deformer.deform_layout(layout);
+    budget.account(live.deformer.factor_bytes());
+    match outcome {
+        Ok(o) => {
+            live.key = Some(key);
+            Ok(o)
+        }
+        Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
+            Err(if needed as u64 <= budget.total {
+                Error::FactorBudget
+            } else {
+                Error::FactorTooLarge {
+                    needed: needed as u64,
+                    limit: budget.total,
+                }
+            })
+        }
+        Err(e) => Err(deform_error(e, method)),
+    }
 }
 
 /// Resolve, solve and encode a handle update: the blocking part of
@@ -126,7 +203,7 @@ pub fn compute_handles(
     current: &[[f64; 3]],
     live: Option<Live>,
     spec: &HandlesSpec,
-    budget: FactorBudget,
+    budget: &FactorBudget,
     enc: Encoding,
 ) -> (Option<Live>, Result<Computed, Error>) {
     let rest = &template.mesh.positions;
@@ -159,32 +236,10 @@ pub fn compute_handles(
         Err(e) => return (Some(live), Err(deform_error(e, params.method))),
     };
     let key = layout.key();
-    if live.key.as_ref() != Some(&key) && budget.available == 0 {
-        return (Some(live), Err(Error::FactorBudget));
-    }
-    // Checked after the symbolic analysis, before the factor is allocated.
-    live.deformer
-        .set_factor_limit(usize::try_from(budget.available).unwrap_or(usize::MAX));
-    let outcome = match live.deformer.deform_layout(&layout) {
+    let outcome = match solve_within_budget(&mut live, &layout, key, budget, params.method) {
         Ok(o) => o,
-        Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
-            live.key = None;
-            let e = if needed as u64 <= budget.total {
-                Error::FactorBudget
-            } else {
-                Error::FactorTooLarge {
-                    needed: needed as u64,
-                    limit: budget.total,
-                }
-            };
-            return (Some(live), Err(e));
-        }
-        Err(e) => {
-            live.key = None;
-            return (Some(live), Err(deform_error(e, params.method)));
-        }
+        Err(e) => return (Some(live), Err(e)),
     };
-    live.key = Some(key);
     let positions = outcome.solution.positions;
     if positions.len() != rest.len() || positions.iter().flatten().any(|c| !c.is_finite()) {
         // Never answer NaN; the engine state is suspect, so drop it.
