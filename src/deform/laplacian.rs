@@ -255,7 +255,14 @@ impl PreparedMethod for Laplacian {
             p.soft_buf.as_ref(),
             self.x.as_mut(),
         )?;
-        let energy = self.energy();
+        // E = ‖Lx − δ‖² + w Σ |x_s − t_s|² (the soft term as LSE and ARAP report it).
+        let mut energy = self.energy();
+        for (s, &(v, w)) in layout.soft.iter().enumerate() {
+            for d in 0..3 {
+                let r = self.x[(v, d)] - layout.soft_targets[(s, d)];
+                energy += w * r * r;
+            }
+        }
         let positions = (0..self.x.nrows())
             .map(|i| [self.x[(i, 0)], self.x[(i, 1)], self.x[(i, 2)]])
             .collect();
