@@ -13,28 +13,12 @@ use deformd::deform::{
 };
 use deformd::mesh::{Topology, TriMesh};
 
+mod oracle;
+
 /// `grid(16, 4, 8.0, 2.0, 0.15)` of `algorithms_checks/mesh.py`: a 17×5 vertex
-/// strip on [0,8]×[0,2] with z = 0.15 sin(2x) cos(3y), faces (a,b,d), (a,d,c).
+/// strip on [0,8]×[0,2].
 fn strip() -> TriMesh {
-    let (nx, ny, lx, ly, bump) = (16usize, 4usize, 8.0, 2.0, 0.15);
-    let mut p = Vec::new();
-    for j in 0..=ny {
-        for i in 0..=nx {
-            let x = lx * i as f64 / nx as f64;
-            let y = ly * j as f64 / ny as f64;
-            p.push([x, y, bump * (2.0 * x).sin() * (3.0 * y).cos()]);
-        }
-    }
-    let mut t = Vec::new();
-    for j in 0..ny {
-        for i in 0..nx {
-            let a = (j * (nx + 1) + i) as u32;
-            let (b, c) = (a + 1, a + nx as u32 + 1);
-            t.push([a, b, c + 1]);
-            t.push([a, c + 1, c]);
-        }
-    }
-    TriMesh::new(p, t).unwrap()
+    oracle::grid(16, 4, 8.0, 2.0, 0.15)
 }
 
 /// The oracle's handles: x < 0.6 (two left columns) and x > 7.4 (two right ones).
@@ -403,30 +387,10 @@ fn vertex_in_degenerate_faces_only_is_finite() {
     assert!(max_abs(&out.solution.positions, &map(&mesh, moved)) < 1e-10);
 }
 
-/// Minimal OBJ reader for the test meshes (`v x y z` and triangular `f a b c`,
-/// 1-based, optional `/vt/vn` suffixes).
+/// A shared test mesh, read with the crate's OBJ reader.
 fn read_obj(path: &str) -> TriMesh {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut p = Vec::new();
-    let mut t = Vec::new();
-    for line in text.lines() {
-        let mut it = line.split_whitespace();
-        match it.next() {
-            Some("v") => {
-                let c: Vec<f64> = it.take(3).map(|s| s.parse().unwrap()).collect();
-                p.push([c[0], c[1], c[2]]);
-            }
-            Some("f") => {
-                let c: Vec<u32> = it
-                    .map(|s| s.split('/').next().unwrap().parse::<u32>().unwrap() - 1)
-                    .collect();
-                assert_eq!(c.len(), 3);
-                t.push([c[0], c[1], c[2]]);
-            }
-            _ => {}
-        }
-    }
-    TriMesh::new(p, t).unwrap()
+    let s = deformd::mesh::io::obj::read_obj(&std::fs::read(path).unwrap()).unwrap();
+    TriMesh::new(s.positions, s.triangles).unwrap()
 }
 
 const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared");

@@ -11,29 +11,8 @@ use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMet
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-/// The oracle's `grid(nx, ny, lx, ly, bump)`: a bumpy strip, `z = bump·sin(2x)·cos(3y)`.
-fn grid(nx: usize, ny: usize, lx: f64, ly: f64, bump: f64) -> TriMesh {
-    let mut p = Vec::new();
-    for j in 0..=ny {
-        for i in 0..=nx {
-            let x = lx * i as f64 / nx as f64;
-            let y = ly * j as f64 / ny as f64;
-            p.push([x, y, bump * (2.0 * x).sin() * (3.0 * y).cos()]);
-        }
-    }
-    let mut t = Vec::new();
-    for j in 0..ny {
-        for i in 0..nx {
-            let a = (j * (nx + 1) + i) as u32;
-            let b = a + 1;
-            let c = a + nx as u32 + 1;
-            let d = c + 1;
-            t.push([a, b, d]);
-            t.push([a, d, c]);
-        }
-    }
-    TriMesh::new(p, t).unwrap()
-}
+mod oracle;
+use oracle::{diag, grid, max_err};
 
 /// The LSE strip of t2_lse.py (85 vertices) and its handles: both ends.
 fn strip() -> (TriMesh, Vec<usize>) {
@@ -42,25 +21,6 @@ fn strip() -> (TriMesh, Vec<usize>) {
         .filter(|&i| m.positions[i][0] < 0.6 || m.positions[i][0] > 7.4)
         .collect();
     (m, h)
-}
-
-fn diag(p: &[[f64; 3]]) -> f64 {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for q in p {
-        for d in 0..3 {
-            lo[d] = lo[d].min(q[d]);
-            hi[d] = hi[d].max(q[d]);
-        }
-    }
-    ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt()
-}
-
-fn max_err(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
-    a.iter()
-        .zip(b)
-        .flat_map(|(p, q)| (0..3).map(move |d| (p[d] - q[d]).abs()))
-        .fold(0.0, f64::max)
 }
 
 fn map(m: &Matrix3<f64>, t: [f64; 3], p: [f64; 3]) -> [f64; 3] {
