@@ -153,10 +153,21 @@ impl ExportFormat {
 /// A glTF document as kept by an [`Asset`]: the JSON tree (edited as a
 /// `serde_json::Value`, so unknown extensions and extras survive) and its
 /// single binary buffer (buffer 0).
+/// Also what the exporter needs to know of the *original* document (who
+/// references each accessor, which bytes each one owns), computed once here
+/// rather than on every answer.
 #[derive(Debug, Clone)]
 pub(crate) struct Document {
     pub json: Value,
     pub bin: Vec<u8>,
+    pub plan: gltf_export::ExportPlan,
+}
+
+impl Document {
+    pub fn new(json: Value, bin: Vec<u8>) -> Document {
+        let plan = gltf_export::ExportPlan::of(&json);
+        Document { json, bin, plan }
+    }
 }
 
 /// One primitive of one node instance of a mesh, as seen by the solver.

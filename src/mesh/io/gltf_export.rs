@@ -156,7 +156,7 @@ pub(crate) fn single_primitive(
         "bufferViews": views,
         "buffers": [{"byteLength": bin.len()}],
     });
-    Document { json, bin }
+    Document::new(json, bin)
 }
 
 fn view_json(offset: usize, len: usize, target: Option<u64>) -> Value {
@@ -220,6 +220,22 @@ fn type_components(t: &str) -> usize {
         "MAT3" => 9,
         "MAT4" => 16,
         _ => 1,
+    }
+}
+
+/// What the exporter reads of the original document, computed once per asset.
+#[derive(Debug, Clone)]
+pub(crate) struct ExportPlan {
+    uses: HashMap<usize, Vec<Use>>,
+    footprints: Vec<Footprint>,
+}
+
+impl ExportPlan {
+    pub(crate) fn of(json: &Value) -> ExportPlan {
+        ExportPlan {
+            uses: accessor_uses(json),
+            footprints: footprints(json),
+        }
     }
 }
 
@@ -381,27 +397,24 @@ struct Layout {
 }
 
 /// The export state: the document being edited.
-struct Writer {
+struct Writer<'a> {
     json: Value,
     bin: Vec<u8>,
-    uses: HashMap<usize, Vec<Use>>,
-    footprints: Vec<Footprint>,
+    uses: &'a HashMap<usize, Vec<Use>>,
+    footprints: &'a [Footprint],
     /// Accessor -> the data already written into it by this export.
     written: HashMap<usize, Vec<[f32; 3]>>,
     /// Node -> its mesh copy (further instances of an instanced mesh).
     node_copy: HashMap<usize, usize>,
 }
 
-impl Writer {
-    fn new(doc: &Document) -> Self {
-        let json = doc.json.clone();
-        let uses = accessor_uses(&json);
-        let footprints = footprints(&json);
+impl<'a> Writer<'a> {
+    fn new(doc: &'a Document) -> Self {
         Writer {
-            json,
+            json: doc.json.clone(),
             bin: doc.bin.clone(),
-            uses,
-            footprints,
+            uses: &doc.plan.uses,
+            footprints: &doc.plan.footprints,
             written: HashMap::new(),
             node_copy: HashMap::new(),
         }

@@ -143,7 +143,7 @@ fn parse(
     let bin = merge_buffers(&mut value, &buffers)?;
     repair_missing_strides(&mut value);
     Ok(Imported {
-        doc: Document { json: value, bin },
+        doc: Document::new(value, bin),
         prims,
     })
 }
