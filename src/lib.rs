@@ -26,3 +26,8 @@ pub mod mesh;
 pub mod session;
 
 pub use api::app;
+
+/// The README's Rust example is compiled and run as a doctest, so it stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
