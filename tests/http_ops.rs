@@ -473,3 +473,84 @@ async fn gzip_when_asked_and_enabled() {
     assert_eq!(enc, "");
     assert_eq!(body, plain);
 }
+
+/// Acknowledged updates survive a crash: kill -9 the binary right after a
+/// run of acknowledged updates; the restarted server has the last revision
+/// and exactly its positions.
+#[test]
+fn acknowledged_updates_survive_sigkill() {
+    fn start(dir: &TempDir) -> (std::process::Child, String) {
+        let mut child = spawn_binary(&[
+            ("DEFORMD_BIND", "127.0.0.1:0".into()),
+            ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
+        ]);
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        out.read_line(&mut line).unwrap();
+        let addr = line
+            .trim()
+            .strip_prefix("listening on http://")
+            .unwrap_or_else(|| panic!("first line: {line:?}"))
+            .to_string();
+        (child, format!("http://{addr}"))
+    }
+    async fn ready(c: &reqwest::Client, url: &str) {
+        for _ in 0..200 {
+            if let Ok(r) = c.get(format!("{url}/ready")).send().await {
+                if r.status() == 200 {
+                    return;
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        panic!("not ready");
+    }
+    let dir = TempDir::new("sigkill");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let c = reqwest::Client::new();
+    let (mut child, url) = start(&dir);
+    let (id, last) = rt.block_on(async {
+        ready(&c, &url).await;
+        let s: Value = c
+            .post(format!("{url}/v1/sessions"))
+            .json(&json!({"template": "bar", "method": "arap", "iterations": 2, "anchors": {"box": {"min": [-1, -1, -1], "max": [1, 0.05, 1]}}}))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let id = s["id"].as_str().unwrap().to_string();
+        let mut last = Value::Null;
+        for k in 1..=5 {
+            let r = c
+                .put(format!("{url}/v1/sessions/{id}/handles?format=json"))
+                .json(&json!({"handles": [{"box": top_box(), "translation": [0.05 * k as f64, 0, 0]}]}))
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 200);
+            last = r.json().await.unwrap();
+        }
+        (id, last)
+    });
+    child.kill().unwrap(); // SIGKILL: no drain, no flush
+    child.wait().unwrap();
+
+    let (mut child, url) = start(&dir);
+    rt.block_on(async {
+        ready(&c, &url).await;
+        let v: Value = c
+            .get(format!("{url}/v1/sessions/{id}/mesh?format=json"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(v["revision"], 5);
+        assert_eq!(positions(&v), positions(&last));
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
