@@ -7,30 +7,14 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use base64::Engine;
 use deformd::mesh::io::{Asset, ExportFormat, Format, ImportError};
 use deformd::mesh::templates;
 use serde_json::Value;
 
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/gltf/");
-
-/// (file stem, welded vertices, solver triangles) from SOURCES.md. SimpleMeshes
-/// is the documented exception: its one mesh is instanced by two nodes, and
-/// each instance is separate world-space geometry for the solver (3 + 3;
-/// vertices under different world matrices are never welded, so the corner
-/// the two triangles share in world space, (1, 0, 0), stays two vertices).
-const MODELS: [(&str, usize, usize); 8] = [
-    ("Box", 8, 12),
-    ("BoxTextured", 8, 12),
-    ("Duck", 2108, 4212),
-    ("BoxAnimated", 88, 254),
-    ("SimpleMeshes", 6, 2),
-    ("RiggedSimple", 96, 188),
-    ("TriangleWithoutIndices", 3, 1),
-    ("SimpleSparseAccessor", 14, 12),
-];
+mod assets;
+use assets::*;
 
 fn shared(name: &str) -> Vec<u8> {
     std::fs::read(format!("{SHARED}{name}")).unwrap_or_else(|e| panic!("{name}: {e}"))
@@ -142,24 +126,6 @@ fn read_with_gltf(bytes: &[u8]) -> (Value, Vec<Drawn>) {
     (json, out)
 }
 
-fn close(a: &[f32; 3], b: &[f32; 3], tol: f32) -> bool {
-    a.iter()
-        .zip(b)
-        .all(|(x, y)| (x - y).abs() <= tol * (1.0 + x.abs().max(y.abs())))
-}
-
-fn data_bounds(p: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for v in p {
-        for k in 0..3 {
-            lo[k] = lo[k].min(v[k]);
-            hi[k] = hi[k].max(v[k]);
-        }
-    }
-    (lo, hi)
-}
-
 #[test]
 fn welded_counts_match_the_sources_table() {
     for (stem, welded, tris) in MODELS {
@@ -194,7 +160,7 @@ fn zero_displacement_reproduces_the_input() {
                 assert_eq!(i.indices, o.indices, "{name}: indices");
                 assert_eq!(i.positions.len(), o.positions.len(), "{name}");
                 for (p, q) in i.positions.iter().zip(&o.positions) {
-                    assert!(close(p, q, 1e-6), "{name}: {p:?} became {q:?}");
+                    assert!(close32(p, q, 1e-6), "{name}: {p:?} became {q:?}");
                 }
                 assert_eq!(i.uvs, o.uvs, "{name}: TEXCOORD_0 changed");
                 let normals = o.normals.as_ref().expect("NORMAL is always written");
@@ -252,7 +218,7 @@ fn round_trip_keeps_topology_and_positions() {
             assert_eq!(b.mesh().vertex_count(), moved.len(), "{name}");
             for (p, q) in moved.iter().zip(&b.mesh().positions) {
                 let (p, q) = (p.map(|c| c as f32), q.map(|c| c as f32));
-                assert!(close(&p, &q, 1e-5), "{name}: {p:?} came back as {q:?}");
+                assert!(close32(&p, &q, 1e-5), "{name}: {p:?} came back as {q:?}");
             }
         }
     }
@@ -508,15 +474,15 @@ fn instances_of_one_mesh_deform_independently() {
         assert_eq!(json["meshes"].as_array().unwrap().len(), 2, "a mesh copy");
         assert_ne!(output[0].mesh, output[1].mesh);
         for (p, q) in input[0].positions.iter().zip(&output[0].positions) {
-            assert!(close(&[p[0], p[1], p[2] + 0.5], q, 1e-6));
+            assert!(close32(&[p[0], p[1], p[2] + 0.5], q, 1e-6));
         }
         for (p, q) in input[1].positions.iter().zip(&output[1].positions) {
-            assert!(close(p, q, 1e-6), "the second instance stays");
+            assert!(close32(p, q, 1e-6), "the second instance stays");
         }
         // The second instance (translated by +1 in x) is solver vertices 3..6.
         for (k, p) in a.mesh().positions[3..].iter().enumerate() {
             let local = input[1].positions[k];
-            assert!(close(
+            assert!(close32(
                 &p.map(|c| c as f32),
                 &[local[0] + 1.0, local[1], local[2]],
                 1e-6
@@ -541,7 +507,10 @@ fn world_transforms_are_applied() {
     // The box is symmetric, so check extents along axes.
     let ext = |l: [f32; 3], h: [f32; 3]| [h[0] - l[0], h[1] - l[1], h[2] - l[2]];
     let (le, we) = (ext(lo, hi), ext(wlo, whi));
-    assert!(close(&[le[0], le[2], le[1]], &we, 1e-6), "{le:?} vs {we:?}");
+    assert!(
+        close32(&[le[0], le[2], le[1]], &we, 1e-6),
+        "{le:?} vs {we:?}"
+    );
 
     // Duck: a 0.01 scale on its node.
     let d = Asset::import(&shared("Duck.glb"), Format::Glb, 10_000).unwrap();
@@ -580,7 +549,7 @@ fn obj_with_uvs_becomes_a_textured_gltf() {
     // Corner 1 (file vertex 1) appears twice with different UVs, same place.
     assert_eq!(p.positions[0], p.positions[3]);
     assert_eq!(p.positions[2], p.positions[4]);
-    assert!(close(&p.positions[1], &moved[1].map(|c| c as f32), 1e-7));
+    assert!(close32(&p.positions[1], &moved[1].map(|c| c as f32), 1e-7));
 
     let off = b"OFF\n4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3\n";
     let b = Asset::import(off, Format::Off, 100).unwrap();
@@ -607,7 +576,7 @@ fn builtin_templates_round_trip() {
             assert_eq!(b.mesh().triangles, mesh.triangles, "{id}");
             for (p, q) in moved.iter().zip(&b.mesh().positions) {
                 assert!(
-                    close(&p.map(|c| c as f32), &q.map(|c| c as f32), 1e-7),
+                    close32(&p.map(|c| c as f32), &q.map(|c| c as f32), 1e-7),
                     "{id}"
                 );
             }
@@ -741,10 +710,6 @@ fn malformed_inputs_are_refused_not_panicking() {
     }
 }
 
-fn clients_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients")
-}
-
 /// Exports of every built-in template and shared model, written to a temp
 /// dir: (path, input path for comparison if any).
 fn write_exports(dir: &Path) -> Vec<(PathBuf, Option<String>)> {
@@ -770,27 +735,9 @@ fn write_exports(dir: &Path) -> Vec<(PathBuf, Option<String>)> {
     out
 }
 
-fn run_node(script: &str, files: &[String]) -> Vec<Value> {
-    let out = Command::new("node")
-        .arg(clients_dir().join(script))
-        .args(files)
-        .output()
-        .expect("node runs");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    stdout
-        .lines()
-        .filter(|l| l.starts_with('{'))
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{script}: {e}: {l}")))
-        .collect()
-}
-
 #[test]
 fn khronos_validator_and_three_js_accept_every_export() {
-    if !clients_dir().join("node_modules").exists() {
-        eprintln!(
-            "SKIPPED: tests/clients/node_modules is absent (run `npm ci` in tests/clients); \
-             the validator and three.js checks did not run"
-        );
+    if !clients_installed() {
         return;
     }
     let dir = std::env::temp_dir().join(format!("deformd-gltf-{}", std::process::id()));
@@ -806,24 +753,10 @@ fn khronos_validator_and_three_js_accept_every_export() {
         .collect();
     let mut all = files.clone();
     all.extend(inputs.iter().cloned());
-    let reports: HashMap<String, Value> = run_node("validate.mjs", &all)
-        .into_iter()
-        .map(|r| (r["file"].as_str().unwrap().to_string(), r))
-        .collect();
-    let warning_codes = |r: &Value| -> Vec<String> {
-        r["codes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|c| c["severity"] == 1)
-            .map(|c| c["code"].as_str().unwrap().to_string())
-            .collect()
-    };
+    let reports = run_node("validate.mjs", &all);
     for (p, input) in &exports {
         let f = p.display().to_string();
-        let r = reports
-            .get(&f)
-            .unwrap_or_else(|| panic!("no report for {f}"));
+        let r = &reports[&f];
         assert_eq!(r["errors"], 0, "{f}: {r}");
         let allowed = input
             .as_ref()
@@ -833,15 +766,10 @@ fn khronos_validator_and_three_js_accept_every_export() {
             assert!(allowed.contains(&code), "{f}: new warning {code}: {r}");
         }
     }
-    let loaded: HashMap<String, Value> = run_node("three_load.mjs", &all)
-        .into_iter()
-        .map(|r| (r["file"].as_str().unwrap().to_string(), r))
-        .collect();
+    let loaded = run_node("three_load.mjs", &all);
     for (p, input) in &exports {
         let f = p.display().to_string();
-        let r = loaded
-            .get(&f)
-            .unwrap_or_else(|| panic!("three.js: no report for {f}"));
+        let r = &loaded[&f];
         assert!(r["error"].is_null(), "three.js failed on {f}: {r}");
         if let Some(i) = input {
             let ri = &loaded[i];
@@ -969,7 +897,7 @@ fn shared_accessors_strips_tangents_sparse_and_multiple_buffers() {
         let b = Asset::import(&out, f, 100).unwrap();
         assert_eq!(b.mesh().triangles, a.mesh().triangles);
         for (p, q) in moved.iter().zip(&b.mesh().positions) {
-            assert!(close(&p.map(|c| c as f32), &q.map(|c| c as f32), 1e-5));
+            assert!(close32(&p.map(|c| c as f32), &q.map(|c| c as f32), 1e-5));
         }
     }
 

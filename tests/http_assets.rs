@@ -15,32 +15,14 @@
 mod common;
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use base64::Engine;
 use common::*;
 use nalgebra::{Matrix4, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
 use serde_json::{json, Value};
 
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/gltf/");
-
-/// (file stem, welded solver vertices, triangles), from SOURCES.md's table.
-/// SimpleMeshes is the documented exception: its one mesh is instanced by
-/// two nodes and the importer welds per world transform (src/mesh/io/asset.rs,
-/// `weld_by_transform` and the module doc: vertices under different world
-/// matrices are never merged), so the two instances are 3 + 3 = 6 solver
-/// vertices and 2 triangles, not SOURCES.md's 3 / 1.
-const MODELS: [(&str, usize, usize); 8] = [
-    ("Box", 8, 12),
-    ("BoxTextured", 8, 12),
-    ("Duck", 2108, 4212),
-    ("BoxAnimated", 88, 254),
-    ("SimpleMeshes", 6, 2),
-    ("RiggedSimple", 96, 188),
-    ("TriangleWithoutIndices", 3, 1),
-    ("SimpleSparseAccessor", 14, 12),
-];
+mod assets;
+use assets::*;
 
 /// Hard constraints hold to this (API.md: hard handles are exact).
 const HARD: f64 = 1e-9;
@@ -293,24 +275,6 @@ fn diagonal(p: &[[f64; 3]]) -> f64 {
         }
     }
     dist(&lo, &hi)
-}
-
-fn data_bounds(p: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for v in p {
-        for k in 0..3 {
-            lo[k] = lo[k].min(v[k]);
-            hi[k] = hi[k].max(v[k]);
-        }
-    }
-    (lo, hi)
-}
-
-fn close32(a: &[f32; 3], b: &[f32; 3], tol: f32) -> bool {
-    a.iter()
-        .zip(b)
-        .all(|(x, y)| (x - y).abs() <= tol * (1.0 + x.abs().max(y.abs())))
 }
 
 /// Bit key of an f32 position (-0.0 == 0.0, as the importer's weld).
@@ -760,56 +724,6 @@ async fn rest_positions(app: &TestApp, id: &str) -> Vec<[f64; 3]> {
 // ---------------------------------------------------------------------------
 // The third-party clients
 // ---------------------------------------------------------------------------
-
-fn clients_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients")
-}
-
-fn clients_installed() -> bool {
-    let ok = clients_dir().join("node_modules").exists();
-    if !ok {
-        eprintln!(
-            "SKIPPED: tests/clients/node_modules is absent (run `npm ci` in tests/clients); \
-             the validator and three.js checks did not run"
-        );
-    }
-    ok
-}
-
-/// Run a client script over every file at once; one JSON report per file.
-fn run_node(script: &str, files: &[String]) -> HashMap<String, Value> {
-    let out = Command::new("node")
-        .arg(clients_dir().join(script))
-        .args(files)
-        .output()
-        .expect("node runs");
-    let reports: HashMap<String, Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter(|l| l.starts_with('{'))
-        .map(|l| {
-            let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{script}: {e}: {l}"));
-            (v["file"].as_str().expect("file").to_string(), v)
-        })
-        .collect();
-    for f in files {
-        assert!(
-            reports.contains_key(f),
-            "{script}: no report for {f}; stderr: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    reports
-}
-
-fn warning_codes(r: &Value) -> BTreeSet<String> {
-    r["codes"]
-        .as_array()
-        .expect("codes")
-        .iter()
-        .filter(|c| c["severity"] == 1)
-        .map(|c| c["code"].as_str().expect("code").to_string())
-        .collect()
-}
 
 /// A file the service produced, with the upload it must be as good as
 /// (validator warnings, three.js counts); `None` for converted OBJ/OFF.
