@@ -36,18 +36,8 @@ use nalgebra::{Matrix3, Vector3};
 
 const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared");
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return f64::NAN;
-    }
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
+mod common;
+use common::median;
 
 /// Median seconds of `reps` runs of `f`, and the last result.
 fn timed<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {

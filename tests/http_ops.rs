@@ -322,6 +322,17 @@ fn spawn_binary(envs: &[(&str, String)]) -> std::process::Child {
         .expect("spawn deformd")
 }
 
+/// The address from the binary's first stdout line, `listening on http://ADDR`.
+fn listening_addr(child: &mut std::process::Child) -> String {
+    let mut out = BufReader::new(child.stdout.take().expect("piped stdout"));
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    line.trim()
+        .strip_prefix("listening on http://")
+        .unwrap_or_else(|| panic!("first line: {line:?}"))
+        .to_string()
+}
+
 #[test]
 fn binary_serves_and_exits_zero_on_sigterm() {
     let dir = TempDir::new("bin");
@@ -330,14 +341,7 @@ fn binary_serves_and_exits_zero_on_sigterm() {
         ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
         ("DEFORMD_LOG_FORMAT", "json".into()),
     ]);
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on http://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .to_string();
+    let addr = listening_addr(&mut child);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let c = reqwest::Client::new();
@@ -484,14 +488,7 @@ fn acknowledged_updates_survive_sigkill() {
             ("DEFORMD_BIND", "127.0.0.1:0".into()),
             ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
         ]);
-        let mut out = BufReader::new(child.stdout.take().unwrap());
-        let mut line = String::new();
-        out.read_line(&mut line).unwrap();
-        let addr = line
-            .trim()
-            .strip_prefix("listening on http://")
-            .unwrap_or_else(|| panic!("first line: {line:?}"))
-            .to_string();
+        let addr = listening_addr(&mut child);
         (child, format!("http://{addr}"))
     }
     async fn ready(c: &reqwest::Client, url: &str) {
