@@ -12,6 +12,8 @@
 //! - [`deform`]: plain-Rust deformation engine: Laplacian operators, the
 //!   factorize-once sparse Cholesky solver, constraints, and one file per method
 //!   (`laplacian`, `lse`, `arap`). No tokio, no HTTP: embed it directly.
+//! - [`sketch`]: plain-Rust sketch fitting: views, strokes, alignment,
+//!   contours and correspondences (no tokio, no HTTP).
 //! - [`session`]: sessions (template + method + constraints + prepared system),
 //!   the session store with expiry and memory accounting.
 //! - [`api`]: the axum router, request/response types, problem+json errors and
@@ -24,6 +26,7 @@ pub mod config;
 pub mod deform;
 pub mod mesh;
 pub mod session;
+pub mod sketch;
 
 pub use api::app;
 

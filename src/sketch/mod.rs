@@ -1,0 +1,10 @@
+//! Fitting a template to a 2D sketch: plain library code (no tokio, no HTTP)
+//! beside [`crate::deform`], one algorithm per file.
+//!
+//! - [`view`]: the sketch's view of the template (a coordinate plane or an
+//!   orthographic camera) as an orthonormal frame: projection, depth, camera
+//!   coordinates.
+
+pub mod view;
+
+pub use view::{Frame, Plane, View, ViewError};
