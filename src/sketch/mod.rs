@@ -4,7 +4,10 @@
 //! - [`view`]: the sketch's view of the template (a coordinate plane or an
 //!   orthographic camera) as an orthonormal frame: projection, depth, camera
 //!   coordinates.
+//! - [`stroke`]: strokes as drawn: validation, arc-length resampling,
+//!   smoothing, tangents and outward normals, snapping a click.
 
+pub mod stroke;
 pub mod view;
 
 pub use view::{Frame, Plane, View, ViewError};
