@@ -6,7 +6,10 @@
 //!   coordinates.
 //! - [`stroke`]: strokes as drawn: validation, arc-length resampling,
 //!   smoothing, tangents and outward normals, snapping a click.
+//! - [`align`]: the similarity that puts the template onto the sketch from
+//!   point correspondences (weak perspective), and Umeyama's 3D–3D similarity.
 
+pub mod align;
 pub mod stroke;
 pub mod view;
 
