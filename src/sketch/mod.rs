@@ -4,7 +4,12 @@
 //! - [`view`]: the sketch's view of the template (a coordinate plane or an
 //!   orthographic camera) as an orthonormal frame: projection, depth, camera
 //!   coordinates.
+//! - [`contour`]: the template's contour (silhouette) edges and outer outline
+//!   under a view, chained into polylines with 2D normals; nearest-outline
+//!   queries and the fit RMS.
 
+pub mod contour;
+mod grid;
 pub mod view;
 
 pub use view::{Frame, Plane, View, ViewError};
