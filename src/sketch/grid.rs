@@ -1,5 +1,5 @@
 //! A uniform 2D bucket grid over axis-aligned boxes, for the sketch's
-//! point-in-triangle and nearest-segment queries.
+//! point-in-triangle, nearest-segment and radius queries.
 //!
 //! Items (triangles, segments, points) are given by their bounding boxes and
 //! stored in every cell their box overlaps, as CSR arrays built in
@@ -182,6 +182,30 @@ impl Grid {
         self.cell_items(self.clamp_index(p[0], 0), self.clamp_index(p[1], 1))
     }
 
+    /// Call `f` on the items of every cell meeting the square of half-side
+    /// `r` around `p`; an item spanning several cells may come more than once.
+    pub(crate) fn for_each_near(&self, p: [f64; 2], r: f64, mut f: impl FnMut(u32)) {
+        if self.count == 0 || r.is_nan() || r < 0.0 {
+            return;
+        }
+        let b = [p[0] - r, p[1] - r, p[0] + r, p[1] + r];
+        let hi = [
+            self.origin[0] + self.dims[0] as f64 * self.cell,
+            self.origin[1] + self.dims[1] as f64 * self.cell,
+        ];
+        if b[2] < self.origin[0] || b[3] < self.origin[1] || b[0] > hi[0] || b[1] > hi[1] {
+            return;
+        }
+        let (i0, i1, j0, j1) = self.range(&b);
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                for &k in self.cell_items(i, j) {
+                    f(k);
+                }
+            }
+        }
+    }
+
     /// The item nearest to `p` and its distance, given `dist(k)`, the exact
     /// distance from `p` to item `k` (which lies inside its box). Searches
     /// square rings of cells outwards and stops once no unvisited cell can
@@ -296,6 +320,25 @@ mod tests {
     }
 
     #[test]
+    fn radius_queries_see_every_item_within_the_radius() {
+        let mut rng = Rng(12345);
+        let pts: Vec<[f64; 2]> = (0..200).map(|_| [rng.next() * 5.0, rng.next()]).collect();
+        let boxes: Vec<Box2> = pts.iter().map(|p| [p[0], p[1], p[0], p[1]]).collect();
+        let r = 0.3;
+        let grid = Grid::new(&boxes, r);
+        for _ in 0..200 {
+            let q = [rng.next() * 6.0 - 0.5, rng.next() * 1.6 - 0.3];
+            let mut seen = vec![false; pts.len()];
+            grid.for_each_near(q, r, |k| seen[k as usize] = true);
+            for (k, &p) in pts.iter().enumerate() {
+                if dist(q, p) <= r {
+                    assert!(seen[k], "missed item {k} at {p:?} near {q:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn cell_count_stays_bounded_and_degenerate_input_works() {
         // Two points very far apart with a tiny requested cell.
         let boxes = [[0.0, 0.0, 0.0, 0.0], [1e30, 1e30, 1e30, 1e30]];
@@ -314,5 +357,8 @@ mod tests {
         let empty = Grid::new(&[], 0.0);
         assert!(empty.at([0.0, 0.0]).is_empty());
         assert!(empty.nearest([0.0, 0.0], |_| 0.0).is_none());
+        let mut calls = 0;
+        empty.for_each_near([0.0, 0.0], 1.0, |_| calls += 1);
+        assert_eq!(calls, 0);
     }
 }

@@ -7,8 +7,11 @@
 //! - [`contour`]: the template's contour (silhouette) edges and outer outline
 //!   under a view, chained into polylines with 2D normals; nearest-outline
 //!   queries and the fit RMS.
+//! - [`correspond`]: automatic stroke-to-contour correspondences by HMM
+//!   (Viterbi) matching.
 
 pub mod contour;
+pub mod correspond;
 mod grid;
 pub mod view;
 
