@@ -8,8 +8,16 @@
 //!   smoothing, tangents and outward normals, snapping a click.
 //! - [`align`]: the similarity that puts the template onto the sketch from
 //!   point correspondences (weak perspective), and Umeyama's 3D–3D similarity.
+//! - [`contour`]: the template's contour (silhouette) edges and outer outline
+//!   under a view, chained into polylines with 2D normals; nearest-outline
+//!   queries and the fit RMS.
+//! - [`correspond`]: automatic stroke-to-contour correspondences by HMM
+//!   (Viterbi) matching.
 
 pub mod align;
+pub mod contour;
+pub mod correspond;
+mod grid;
 pub mod stroke;
 pub mod view;
 
