@@ -1,28 +1,30 @@
 //! Engine benchmark (`cargo bench --bench engine`): operator assembly,
-//! factorization, solves and GLB encoding on the harness meshes
-//! (`../shared/meshes/{bar,spot,bunny,armadillo}.obj`) with the fixed/handle
-//! sets of `../shared/anchors/scenarios/<mesh>.json`.
+//! factorization, solves and GLB encoding on the test meshes
+//! (`tests/data/meshes/{bar,spot,bunny,armadillo}.obj`) with the fixed/handle
+//! sets of `tests/data/scenarios/<mesh>.json`.
 //!
 //! Environment:
 //! - `BENCH_REPS` (default 5): repeats per timing; medians are printed.
 //! - `BENCH_MESHES` (default `bar,spot,bunny,armadillo`): comma list.
 //! - `BENCH_SKIP_ARAP=1`: skip the ARAP columns.
 //! - `BENCH_JSONL=FILE`: also write one JSON line per (mesh, scenario, method,
-//!   iterations) in the schema of `../shared/anchors/compare.py`, so
-//!   `python3 ../shared/anchors/compare.py FILE --ref libigl:laplacian` (or the
-//!   default ARAP references) puts these figures beside libigl and CGAL.
+//!   iterations): `precompute_s`, `solve_s`, `iterations_run`,
+//!   `energy_clamped`, `max_constraint_err`, `flipped_triangles` and the mesh
+//!   size, so runs (or other implementations measured the same way) can be
+//!   compared by a script.
 //!
-//! What is timed (mirroring the harness' "What is timed"):
+//! What is timed:
 //! - `precompute_s` = topology + method construction (operators, `LᵀL` or
 //!   the clamped cot matrix) + `prepare` (symbolic analysis and numeric
 //!   Cholesky for the fixed ∪ handle set);
 //! - `solve_s` = one `solve` for the scenario's handle targets from a cold
 //!   start (rest positions as the initial guess).
 //!
-//! `energy_clamped` is computed here exactly as `deform_metrics.py` does
-//! (ARAP spokes energy against the rest mesh with every ½cot clamped at 0
-//! per corner, optimal rotations by SVD with the reflection fix on the
-//! smallest singular value), so compare.py's energy ratios are meaningful.
+//! `energy_clamped` is one distortion measure for every method: the ARAP
+//! spokes energy against the rest mesh with every ½cot clamped at 0 per
+//! corner, optimal rotations by SVD with the reflection fix on the smallest
+//! singular value (docs/algorithms.md §4), so energies of different methods
+//! and runs can be compared.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -218,7 +220,7 @@ fn flipped(mesh: &TriMesh, u: &[[f64; 3]]) -> usize {
         .count()
 }
 
-/// One result row (compare.py schema).
+/// One result row (one `BENCH_JSONL` line).
 struct Row {
     scenario: String,
     method: &'static str,

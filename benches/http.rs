@@ -6,10 +6,10 @@
 //!
 //! The real router is served in-process on 127.0.0.1:0 (loopback only) with a
 //! fresh temporary data directory, exactly as the integration tests spawn it.
-//! For each mesh of `../shared/meshes/<mesh>.obj` (uploaded as `model/obj`)
+//! For each mesh of `tests/data/meshes/<mesh>.obj` (uploaded as `model/obj`)
 //! and each method, `arap` (10 iterations, tolerance 0 so all 10 run) and
 //! `laplacian`, one session is opened with `anchors` = the `fixed` list of
-//! `../shared/anchors/scenarios/<mesh>.json`. One warm-up `PUT /handles`
+//! `tests/data/scenarios/<mesh>.json`. One warm-up `PUT /handles`
 //! (which factorizes) is followed by `BENCH_REPS` moves of the same handle set
 //! (the scenario's `handles`) with `positions` targets
 //! `rest + t·k/N` (`t` = the `translate` scenario's vector, k = 1..N), so no

@@ -1,4 +1,4 @@
-# deformd HTTP API v1: the wire contract (../shared/API.md), as OpenAPI 3.1.
+# deformd HTTP API v1: the wire contract (in prose: docs/http.md), as OpenAPI 3.1.
 #
 # Hand-written. tests/openapi.rs reads this file with a small parser, so it keeps
 # to a plain subset of YAML: block mappings and sequences, one scalar per line,

@@ -1,9 +1,9 @@
 //! ARAP (Sorkine & Alexa 2007) against the invariance matrix of
-//! ALGORITHMS.md §4 and §13: rest and translation are exact, a rigid motion
+//! docs/algorithms.md §4 and §13: rest and translation are exact, a rigid motion
 //! is a fixed point and is reached from rest, the energy never increases,
 //! rotations are proper, the factorization is reused, soft tends to hard.
 //! Reference figures come from the numpy oracle
-//! `../shared/algorithms_checks/t3_arap.py` / `t3b.py` on the same strip.
+//! `tests/oracle/numpy/t3_arap.py` / `t3b.py` on the same strip.
 
 use std::sync::Arc;
 

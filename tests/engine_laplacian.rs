@@ -1,9 +1,9 @@
-//! Naive Laplacian editing (ALGORITHMS.md §2) through the `Deformer` facade:
-//! known answers on the bumpy strip of `../shared/algorithms_checks/t2_lse.py`
+//! Naive Laplacian editing (docs/algorithms.md §2) through the `Deformer` facade:
+//! known answers on the bumpy strip of `tests/oracle/numpy/t2_lse.py`
 //! (its numpy oracle's figures are asserted), invariants (rest, translation),
 //! the negative tests (scale, rotation), soft→hard convergence, the
 //! factorize-once contract and the singular-component policy, plus the
-//! harness bar mesh.
+//! bar test mesh (tests/data/meshes/bar.obj).
 
 use std::sync::Arc;
 
@@ -15,7 +15,7 @@ use deformd::mesh::{Topology, TriMesh};
 
 mod oracle;
 
-/// `grid(16, 4, 8.0, 2.0, 0.15)` of `algorithms_checks/mesh.py`: a 17×5 vertex
+/// `grid(16, 4, 8.0, 2.0, 0.15)` of `tests/oracle/numpy/mesh.py`: a 17×5 vertex
 /// strip on [0,8]×[0,2].
 fn strip() -> TriMesh {
     oracle::grid(16, 4, 8.0, 2.0, 0.15)
@@ -449,7 +449,7 @@ fn bar_scenario_hard_handles() {
             .unwrap();
         assert!(rest.refactorized);
         assert!(max_abs(&rest.solution.positions, &mesh.positions) < 1e-10);
-        // The harness scenarios share one factorization.
+        // The scenarios of tests/data/scenarios share one factorization.
         let tr = d.deform(&with_anchors(targets("translate"))).unwrap();
         let ro = d.deform(&with_anchors(targets("rotate45"))).unwrap();
         assert!(!tr.refactorized && !ro.refactorized);

@@ -1,8 +1,8 @@
 //! Laplacian surface editing (Sorkine et al. 2004) against the invariance
-//! matrix of ALGORITHMS.md §3 and §13: rest, translation, uniform scale and
+//! matrix of docs/algorithms.md §3 and §13: rest, translation, uniform scale and
 //! linearised similarity are exact, rotations are O(θ²), the normal matrix is
 //! symmetric and coupled, the factorization is reused. Reference figures come
-//! from the numpy oracle `../shared/algorithms_checks/t2_lse.py` on the same strip.
+//! from the numpy oracle `tests/oracle/numpy/t2_lse.py` on the same strip.
 
 use std::sync::Arc;
 

@@ -1,8 +1,7 @@
-//! The three methods on the real meshes of the reference harness
-//! (`../shared/meshes/*.obj`, fixed and handle sets of
-//! `../shared/anchors/scenarios/<mesh>.json`): constraints met, finite
-//! positions, no flipped triangles for the translation (ARAP and Laplacian),
-//! ARAP energy decreasing over the iterations.
+//! The three methods on the real test meshes (`tests/data/meshes/*.obj`,
+//! fixed and handle sets of `tests/data/scenarios/<mesh>.json`): constraints
+//! met, finite positions, no flipped triangles for the translation (ARAP and
+//! Laplacian), ARAP energy decreasing over the iterations.
 //!
 //! Bunny (34,834 vertices) runs with the Laplacian and ARAP; its LSE system
 //! and the ARAP timing are `#[ignore]`d: `cargo test --release --test
@@ -201,7 +200,8 @@ fn bunny_lse() {
     check_mesh("bunny", &[Method::Lse]);
 }
 
-/// Release-mode timing of ARAP on bunny against the harness figures
+/// Release-mode timing of ARAP on bunny against figures measured with CGAL
+/// and libigl on the same scenarios
 /// (CGAL 0.33 s prepare / 0.62 s for 10 iterations; libigl 0.44 s / 0.45 s).
 /// Best of 5 runs (other processes share the 2 cores).
 #[test]

@@ -1,5 +1,5 @@
-//! glTF asset round trips over the shared Khronos sample models
-//! (../shared/gltf, see its SOURCES.md), the built-in templates and OBJ/OFF
+//! glTF asset round trips over the Khronos sample models (tests/data/gltf,
+//! see tests/data/gltf/SOURCES.md), the built-in templates and OBJ/OFF
 //! conversions: welded counts, zero-displacement fidelity, seam coherence,
 //! accessor bounds, preserved materials/images/UVs/skins, malformed-input
 //! refusals, and (when tests/clients/node_modules is installed) the Khronos

@@ -1,7 +1,8 @@
 //! End-to-end asset fidelity through the running service: every Khronos
-//! sample in ../shared/gltf (both the `.gltf` and the `.glb` form; see its
-//! SOURCES.md) is uploaded over HTTP, fetched back as a template, deformed
-//! by an `arap` session and fetched as GLB, `.gltf` and JSON. The answers are
+//! sample in tests/data/gltf (both the `.gltf` and the `.glb` form; see
+//! tests/data/gltf/SOURCES.md) is uploaded over HTTP, fetched back as a
+//! template, deformed by an `arap` session and fetched as GLB, `.gltf` and
+//! JSON. The answers are
 //! read with the `gltf` crate and compared with the upload (structure,
 //! subtrees, accessor data, node-local positions, seams, bounds), and — when
 //! tests/clients/node_modules is installed — run through the Khronos
@@ -24,7 +25,7 @@ use serde_json::{json, Value};
 mod assets;
 use assets::*;
 
-/// Hard constraints hold to this (API.md: hard handles are exact).
+/// Hard constraints hold to this (docs/http.md: hard handles are exact).
 const HARD: f64 = 1e-9;
 
 // ---------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-//! Every error status of API.md over real HTTP: status, problem+json content
+//! Every error status of docs/http.md over real HTTP: status, problem+json content
 //! type, `type`/`title`/`detail`, `field`/`index`; after each failed request
 //! the session's revision and mesh are unchanged.
 

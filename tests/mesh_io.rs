@@ -1,5 +1,5 @@
 //! Integration tests of the mesh core on the shared test meshes: OBJ parsing,
-//! topology figures against ../shared/meshes/SOURCES.md, index preservation
+//! topology figures against tests/data/meshes/SOURCES.md, index preservation
 //! through welding, malformed-file errors, and OBJ/OFF round trips.
 
 use std::time::Instant;
@@ -14,7 +14,7 @@ fn mesh_path(name: &str) -> String {
     format!("{}/../shared/meshes/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Figures from SOURCES.md.
+/// Figures from tests/data/meshes/SOURCES.md.
 struct Expected {
     file: &'static str,
     v: usize,

@@ -1,4 +1,4 @@
-//! The HTTP API (API.md, v1): the axum router, its middleware, request
+//! The HTTP API (docs/http.md, v1): the axum router, its middleware, request
 //! parsing and problem+json errors.
 //!
 //! - [`app`] builds the router for the binary and the tests;

@@ -3,7 +3,7 @@
 //! the JSON pointer at fault (`/handles/2/transform/15`).
 //!
 //! Valid JSON that is not a valid request (unknown or missing field, wrong
-//! type, bad value) is a 422, as API.md says; only unparsable JSON is a 400.
+//! type, bad value) is a 422, as docs/http.md says; only unparsable JSON is a 400.
 
 use serde_json::{Map, Value};
 
@@ -192,7 +192,7 @@ fn selector(v: &Value, at: &str) -> Result<Selector, ApiError> {
     selector_in(o, at)
 }
 
-/// `POST /v1/sessions` body (API.md `SessionCreate`).
+/// `POST /v1/sessions` body (docs/http.md `SessionCreate`).
 pub fn session_create(v: &Value) -> Result<SessionSpec, ApiError> {
     let o = object(v, "")?;
     only_keys(
@@ -283,7 +283,7 @@ pub fn session_create(v: &Value) -> Result<SessionSpec, ApiError> {
     })
 }
 
-/// `PUT /v1/sessions/{id}/handles` body (API.md `HandlesUpdate`).
+/// `PUT /v1/sessions/{id}/handles` body (docs/http.md `HandlesUpdate`).
 pub fn handles_update(v: &Value) -> Result<HandlesSpec, ApiError> {
     let o = object(v, "")?;
     only_keys(o, &["handles", "weight"], "")?;

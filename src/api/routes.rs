@@ -40,7 +40,7 @@ struct Bbox {
     max: [f64; 3],
 }
 
-/// API.md `TemplateSummary`.
+/// docs/http.md `TemplateSummary`.
 #[derive(Serialize)]
 pub struct TemplateSummary {
     id: String,
@@ -78,7 +78,7 @@ struct HandleSummary<'a> {
     target: TargetKind,
 }
 
-/// API.md `SessionSummary`.
+/// docs/http.md `SessionSummary`.
 #[derive(Serialize)]
 struct SessionSummary<'a> {
     id: &'a str,

@@ -1,8 +1,8 @@
 //! As-rigid-as-possible surface modeling (Sorkine & Alexa, SGP 2007;
-//! ALGORITHMS.md §4): the "spokes" energy with clamped cotangent weights,
+//! docs/algorithms.md §4): the "spokes" energy with clamped cotangent weights,
 //! solved by local/global iterations over a factorize-once global matrix.
 //!
-//! Energy (ALGORITHMS.md §4.1):
+//! Energy (docs/algorithms.md §4.1):
 //! `E(V', R) = Σ_i Σ_{j∈N(i)} w_ij ‖(p'_i − p'_j) − R_i (p_i − p_j)‖²`,
 //! summed over *directed* edges (each undirected edge twice, once per end).
 //!
@@ -120,7 +120,7 @@ impl std::fmt::Debug for Arap {
 }
 
 /// Rotation `R ∈ SO(3)` maximising `tr(R S)` for a 3×3 covariance
-/// `S = Σ_j w_j e_j e'_jᵀ` (Sorkine 2009, ALGORITHMS.md §4.2): with
+/// `S = Σ_j w_j e_j e'_jᵀ` (Sorkine 2009, docs/algorithms.md §4.2): with
 /// `S = U Σ Vᵀ`, `R = V Uᵀ`; when `det R < 0` the column of `U` for the
 /// smallest singular value is negated (CGAL's reflection fix). Returns the
 /// identity for a non-finite `S` or if the SVD does not converge.
@@ -302,7 +302,7 @@ pub fn best_rotation_from(s: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64
     newton_rotation(s, guess).unwrap_or_else(|| best_rotation(s))
 }
 
-/// Covariance `S_i = Σ_j w_ij e_ij e'_ijᵀ` of vertex `i` (ALGORITHMS.md §4.2).
+/// Covariance `S_i = Σ_j w_ij e_ij e'_ijᵀ` of vertex `i` (docs/algorithms.md §4.2).
 #[inline]
 fn covariance(
     i: usize,
@@ -327,7 +327,7 @@ fn covariance(
     Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8])
 }
 
-/// Fused local step (ALGORITHMS.md §4.2), in parallel over vertex chunks:
+/// Fused local step (docs/algorithms.md §4.2), in parallel over vertex chunks:
 /// for every vertex `i`, the best rotation for `pos` (#V by 3),
 /// warm-started from the rotation currently in `rot[i]` and written back,
 /// then the vertex's energy term `Σ_j w_ij ‖e'_ij − R_i e_ij‖²` with that new
@@ -649,7 +649,7 @@ impl Arap {
     }
 
     /// Global step for the stored rotations: assemble
-    /// `b_i = Σ_j (w_ij/2)(R_i + R_j) e_ij` (#V by 3, ALGORITHMS.md §4.3) and
+    /// `b_i = Σ_j (w_ij/2)(R_i + R_j) e_ij` (#V by 3, docs/algorithms.md §4.3) and
     /// solve `K x = b` with the layout's constraints; the result replaces the
     /// stored positions. `layout` must be the prepared one (it is prepared
     /// here otherwise).

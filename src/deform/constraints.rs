@@ -9,7 +9,7 @@
 //!
 //! Policy for parts with nothing to hold them: a connected component that has no
 //! anchor, no handle and no vertex outside the ROI would make the system
-//! singular (translation null space, ALGORITHMS.md §1.4). Such a component
+//! singular (translation null space, docs/algorithms.md §1.4). Such a component
 //! **stays at rest**: all its vertices are treated as anchors. Unreferenced
 //! vertices never move, for the same reason.
 

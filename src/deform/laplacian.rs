@@ -1,4 +1,4 @@
-//! Naive Laplacian editing (ALGORITHMS.md §2; CSE 554 lecture "Laplacian
+//! Naive Laplacian editing (docs/algorithms.md §2; CSE 554 lecture "Laplacian
 //! Deformation"; the baseline of Sorkine et al. 2004).
 //!
 //! Energy, per coordinate d ∈ {x, y, z} (one n×n matrix for all three):
@@ -12,7 +12,7 @@
 //! the soft weight `w` of [`Layout::soft`] entered as its diagonal weight:
 //! `FixedQuadratic` minimises `½xᵀQx − xᵀB + ½Σ w|x_s − t_s|²`, which is `½E`
 //! up to a constant, so `w` multiplies the squared distance in `E` directly
-//! (the lecture's `w²`, ALGORITHMS.md §1.4).
+//! (the lecture's `w²`, docs/algorithms.md §1.4).
 //!
 //! `Q`, `B` and `δ` depend only on the rest mesh and are computed once in
 //! [`Laplacian::new`]. [`PreparedMethod::prepare`] factorizes only when the

@@ -1,5 +1,5 @@
 //! Laplacian Surface Editing (Sorkine, Cohen-Or, Lipman, Alexa, Rössl,
-//! Seidel; SGP 2004; ALGORITHMS.md §3): Laplacian coordinates transformed by
+//! Seidel; SGP 2004; docs/algorithms.md §3): Laplacian coordinates transformed by
 //! per-vertex linearised similarities, a coupled 3n×3n least-squares system.
 //!
 //! Energy (§3.1): `E(V') = Σ_i ‖L(p'_i) − T_i(V') δ_i‖² + Σ_s w_s ‖p'_s − t_s‖²`
@@ -87,7 +87,7 @@ impl std::fmt::Debug for Lse {
 }
 
 /// Rows `(T_i δ_i)_d` for d ∈ {x, y, z} as coefficients on
-/// `b_i = (x'_ring; y'_ring; z'_ring)`: 3 by 3k, row-major (ALGORITHMS.md
+/// `b_i = (x'_ring; y'_ring; z'_ring)`: 3 by 3k, row-major (docs/algorithms.md
 /// §3.3–3.4). `ring` (k vertices, `i` included) and `rest` give the rest
 /// positions, `centre` the origin of the fit, `delta` = δ_i.
 fn similarity_rows(ring: &[u32], rest: &[[f64; 3]], centre: [f64; 3], delta: [f64; 3]) -> Vec<f64> {

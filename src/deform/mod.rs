@@ -7,7 +7,7 @@
 //! [`Deformer::deform`] prepares the system (factorizing only when the
 //! constrained set or a weight changed) and solves.
 //!
-//! Methods (ALGORITHMS.md §2-4):
+//! Methods (docs/algorithms.md §2-4):
 //! - [`laplacian`]: naive Laplacian editing, uniform or cotangent weights;
 //! - [`lse`]: Laplacian surface editing with linearised similarity transforms
 //!   (Sorkine et al. 2004), a coupled 3n×3n system;

@@ -1,4 +1,4 @@
-//! Discrete differential operators on a triangle mesh (ALGORITHMS.md §1):
+//! Discrete differential operators on a triangle mesh (docs/algorithms.md §1):
 //! cotangent and uniform Laplacians, barycentric and mixed-Voronoi mass,
 //! the per-face gradient of the hat functions, and face areas.
 //!
@@ -115,7 +115,7 @@ impl FaceGeom {
 /// = `cot(θ_k)/2`, θ_k the angle at corner k of face f, which is the weight
 /// that face gives to the edge opposite corner k (the edge from corner k+1 to
 /// corner k+2). Equals libigl `cotmatrix_entries`,
-/// `(l1² + l2² − l0²)/(4·dblA)` (ALGORITHMS.md §1.2), computed here as
+/// `(l1² + l2² − l0²)/(4·dblA)` (docs/algorithms.md §1.2), computed here as
 /// `(e_a · e_b)/(2·|e_a × e_b|)`. Degenerate faces give `[0, 0, 0]`.
 pub fn cotangent_entries(mesh: &TriMesh) -> Vec<[f64; 3]> {
     let mut out = vec![[0.0; 3]; mesh.triangles.len()];
@@ -144,7 +144,7 @@ pub fn face_areas(mesh: &TriMesh) -> Vec<f64> {
 /// Output: (a, b, w_ab) with a < b, sorted by (a, b), one entry per undirected
 /// edge of the faces, `w_ab = ½(cot α + cot β)` summed over the (one or two,
 /// or more on a non-manifold edge) faces containing the edge (Pinkall &
-/// Polthier 1993; CGAL `Surface_mesh_deformation`; ALGORITHMS.md §1.2). A
+/// Polthier 1993; CGAL `Surface_mesh_deformation`; docs/algorithms.md §1.2). A
 /// boundary edge gets the single term `½ cot α`.
 ///
 /// `clamp_negative`: clamp each **edge** weight at 0 *after* summing its
@@ -202,7 +202,7 @@ pub fn laplacian_from_weights(n: usize, weights: &[(u32, u32, f64)]) -> SparseMa
     build(n, n, &trip)
 }
 
-/// Cotangent Laplacian (libigl `cotmatrix` convention, ALGORITHMS.md §1.2).
+/// Cotangent Laplacian (libigl `cotmatrix` convention, docs/algorithms.md §1.2).
 ///
 /// Input: a mesh with #V vertices. Output: #V by #V sparse, symmetric,
 /// negative semidefinite, rows summing to 0: `L_ij = w_ij = ½(cot α_ij + cot β_ij)`,
@@ -233,7 +233,7 @@ fn unique_edges(mesh: &TriMesh) -> Vec<(u32, u32)> {
     e
 }
 
-/// Uniform (umbrella) Laplacian `L_u = I − D⁻¹A` (ALGORITHMS.md §1.1; thesis
+/// Uniform (umbrella) Laplacian `L_u = I − D⁻¹A` (docs/algorithms.md §1.1; thesis
 /// eq. 2.1; CSE 554 lecture).
 ///
 /// Input: a mesh with #V vertices. Output: #V by #V sparse, **not**
@@ -263,7 +263,7 @@ pub fn uniform_laplacian(mesh: &TriMesh) -> SparseMatrix {
     build(n, n, &trip)
 }
 
-/// Barycentric lumped mass: `M_ii = Σ_{f ∋ i} A_f / 3` (ALGORITHMS.md §1.3).
+/// Barycentric lumped mass: `M_ii = Σ_{f ∋ i} A_f / 3` (docs/algorithms.md §1.3).
 /// Output: #V (0 for vertices in no face).
 pub fn mass_barycentric(mesh: &TriMesh) -> Vec<f64> {
     let mut m = vec![0.0; mesh.positions.len()];
@@ -277,7 +277,7 @@ pub fn mass_barycentric(mesh: &TriMesh) -> Vec<f64> {
 }
 
 /// Mixed Voronoi lumped mass (Meyer, Desbrun, Schröder & Barr 2003; libigl
-/// `massmatrix_intrinsic` with `MASSMATRIX_TYPE_VORONOI`; ALGORITHMS.md §1.3).
+/// `massmatrix_intrinsic` with `MASSMATRIX_TYPE_VORONOI`; docs/algorithms.md §1.3).
 ///
 /// Per face (i, j, k): when no angle is obtuse,
 /// `M_ii += ⅛(|p_i − p_j|² cot θ_k + |p_i − p_k|² cot θ_j)` (the Voronoi area
@@ -322,7 +322,7 @@ pub fn mass_voronoi(mesh: &TriMesh) -> Vec<f64> {
 /// `G`, rows stacked by coordinate (`[G_x; G_y; G_z]`, row `d·#F + f`): for a
 /// per-vertex function u (#V), `(G u)` holds the constant gradient of u on
 /// each face. On face f, `∇φ_k = (n_f × e_k)/(2 A_f)` with `e_k = p_{k+2} −
-/// p_{k+1}` the edge opposite corner k and n_f the unit normal (ALGORITHMS.md
+/// p_{k+1}` the edge opposite corner k and n_f the unit normal (docs/algorithms.md
 /// §1.2). Degenerate faces get zero rows. Identity (tested):
 /// `L = −Gᵀ diag(A ⊗ 1₃) G` for the unclamped cotangent Laplacian.
 pub fn gradient_operator(mesh: &TriMesh) -> SparseMatrix {

@@ -5,10 +5,10 @@
 //! the numeric factor values and the workspace, so refactorizing with new
 //! values on the same pattern allocates nothing, and solving the x, y, z
 //! columns is one call. faer runs sequentially (`Par::Seq`): on small core
-//! counts its parallel solve is much slower (RUST-NOTES.md §1); the service
+//! counts its parallel solve is much slower (docs/crates.md §1); the service
 //! parallelises across sessions instead.
 //!
-//! [`FixedQuadratic`] is libigl's `min_quad_with_fixed` idea (ALGORITHMS.md
+//! [`FixedQuadratic`] is libigl's `min_quad_with_fixed` idea (docs/algorithms.md
 //! §1.4): minimise `1/2 xᵀQx − xᵀB + 1/2 Σ_s w_s |x_s − t_s|²` subject to
 //! `x_k = Y` for the *known* unknowns. Known unknowns are eliminated
 //! (`(Q_uu + W) x_u = B_u + W t − Q_uk Y`), which keeps the system symmetric

@@ -3,7 +3,7 @@
 //! glTF (and OBJ with `v/vt`) split a vertex wherever UVs or normals differ;
 //! the solver must see one vertex per position or the surface tears under
 //! deformation. Solver vertex *i* is the *i*-th distinct position in order of
-//! first appearance (API.md, "Vertex indices"); positions are compared
+//! first appearance (docs/http.md, "Vertex indices"); positions are compared
 //! bit-for-bit (no tolerance), with `-0.0 == 0.0`.
 
 use std::collections::HashMap;

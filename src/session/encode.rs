@@ -27,7 +27,7 @@ impl Encoding {
     }
 }
 
-/// The figures of a session's JSON answer (API.md "application/json").
+/// The figures of a session's JSON answer (docs/http.md "application/json").
 #[derive(Debug, Clone, Serialize)]
 pub struct SolveFigures {
     pub revision: u64,

@@ -1,7 +1,7 @@
 //! Typed commands (what a request asks for, before it meets a mesh) and their
 //! resolution against a template's rest positions into solver constraints.
 //!
-//! Selectors, targets and handles mirror API.md; every resolution error names
+//! Selectors, targets and handles mirror docs/http.md; every resolution error names
 //! the JSON pointer of the request part at fault (`/handles/0/vertices/3`), so
 //! the HTTP layer can answer a precise problem+json.
 
@@ -11,7 +11,7 @@ use super::Error;
 use crate::deform::{Constraints, Method, Weights};
 use crate::mesh::trimesh::storable;
 
-/// A set of solver vertices (API.md "selector").
+/// A set of solver vertices (docs/http.md "selector").
 #[derive(Debug, Clone, PartialEq)]
 pub enum Selector {
     Vertices(Vec<u32>),

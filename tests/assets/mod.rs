@@ -11,12 +11,13 @@ use serde_json::Value;
 
 pub const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/gltf/");
 
-/// (file stem, welded solver vertices, triangles), from SOURCES.md's table.
+/// (file stem, welded solver vertices, triangles), from the table of
+/// tests/data/gltf/SOURCES.md.
 /// SimpleMeshes is the documented exception: its one mesh is instanced by
 /// two nodes and the importer welds per world transform (src/mesh/io/asset.rs,
 /// `weld_by_transform` and the module doc: vertices under different world
 /// matrices are never merged), so the two instances are 3 + 3 = 6 solver
-/// vertices and 2 triangles, not SOURCES.md's 3 / 1.
+/// vertices and 2 triangles, not the table's 3 / 1.
 pub const MODELS: [(&str, usize, usize); 8] = [
     ("Box", 8, 12),
     ("BoxTextured", 8, 12),

@@ -1,5 +1,5 @@
 //! Test meshes and measures shared by the engine tests: the bumpy strips of
-//! the numpy oracles in `../shared/algorithms_checks/mesh.py`.
+//! the numpy oracles in `tests/oracle/numpy/mesh.py`.
 #![allow(dead_code)]
 
 use deformd::mesh::TriMesh;

@@ -1,6 +1,6 @@
 //! The source asset: every template, whatever its input format, held as one
 //! glTF document plus the map from each glTF vertex to its welded solver
-//! vertex (DESIGN.md "SourceAsset", API.md "Vertex indices").
+//! vertex (docs/architecture.md "Core types", docs/http.md "Vertex indices").
 //!
 //! * glTF input (GLB or `.gltf` with embedded buffers) is kept as uploaded
 //!   ([`gltf_import`](super::gltf_import)); its buffers are merged into one.
@@ -504,7 +504,7 @@ impl Asset {
 
 /// Weld glTF vertices into solver vertices: one per distinct
 /// (world transform, local f32 position), in order of first appearance over
-/// the primitive instances (API.md "Vertex indices"), positions compared
+/// the primitive instances (docs/http.md "Vertex indices"), positions compared
 /// bit for bit with -0.0 == 0.0 (as [`weld`]). Vertices under *different*
 /// world matrices are never welded, even where they coincide in world space:
 /// their positions are stored in f32 local space, so coincidence would not

@@ -2,7 +2,7 @@
 //! hardened against malformed uploads.
 //!
 //! The `gltf` crate (1.4.1) parses and validates, with the guards of
-//! RUST-NOTES §2 around its three known input panics:
+//! docs/crates.md §2 around its three known input panics:
 //! 1. the GLB header length is checked (`>= 20`, `<= input`) before
 //!    `Glb::from_slice`, which underflows on a length < 12 and refuses
 //!    trailing bytes;
