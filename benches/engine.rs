@@ -34,10 +34,8 @@ use deformd::mesh::io::{Asset, ExportFormat};
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Vector3};
 
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared");
-
 mod common;
-use common::median;
+use common::{data_path, median, skip_absent};
 
 /// Median seconds of `reps` runs of `f`, and the last result.
 fn timed<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
@@ -95,11 +93,13 @@ impl Case {
 }
 
 fn load(name: &str) -> Result<Case, String> {
-    let obj = std::fs::read(format!("{SHARED}/meshes/{name}.obj")).map_err(|e| e.to_string())?;
+    let obj_path = data_path(&format!("meshes/{name}.obj"));
+    let obj = std::fs::read(&obj_path).map_err(|e| format!("{}: {e}", obj_path.display()))?;
     let surface = read_obj(&obj).map_err(|e| e.to_string())?;
     let mesh = TriMesh::new(surface.positions, surface.triangles).map_err(|e| e.to_string())?;
-    let text = std::fs::read_to_string(format!("{SHARED}/anchors/scenarios/{name}.json"))
-        .map_err(|e| e.to_string())?;
+    let scenario_path = data_path(&format!("scenarios/{name}.json"));
+    let text = std::fs::read_to_string(&scenario_path)
+        .map_err(|e| format!("{}: {e}", scenario_path.display()))?;
     let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
     if doc["n_vertices"].as_u64() != Some(mesh.positions.len() as u64) {
         return Err(format!(
@@ -284,6 +284,10 @@ fn main() {
     ];
     println!("{}", header.join(" | "));
     for name in meshes.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        if let Some(line) = skip_absent(name) {
+            println!("{line}");
+            continue;
+        }
         let case = match load(name) {
             Ok(c) => c,
             Err(e) => {

@@ -41,13 +41,11 @@ use deformd::session::Service;
 use serde_json::{json, Value};
 use tokio::sync::oneshot;
 
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared");
-
 /// Failures of the bench: setup, transport or a failed check.
 type BenchResult<T> = Result<T, String>;
 
 mod common;
-use common::median;
+use common::{data_path, median, skip_absent};
 
 fn load_avg() -> String {
     std::fs::read_to_string("/proc/loadavg")
@@ -207,7 +205,9 @@ struct Scenario {
 }
 
 fn scenario(mesh: &str) -> BenchResult<Scenario> {
-    let path = format!("{SHARED}/anchors/scenarios/{mesh}.json");
+    let path = data_path(&format!("scenarios/{mesh}.json"))
+        .display()
+        .to_string();
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{path}: {e}"))?;
     let v: Value = serde_json::from_str(&text).map_err(|e| format!("{path}: {e}"))?;
     let tr = v["scenarios"]
@@ -411,7 +411,9 @@ impl Session<'_> {
 }
 
 async fn upload(srv: &Server, mesh: &str) -> BenchResult<(String, Vec<[f64; 3]>)> {
-    let path = format!("{SHARED}/meshes/{mesh}.obj");
+    let path = data_path(&format!("meshes/{mesh}.obj"))
+        .display()
+        .to_string();
     let bytes = std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?;
     let r = srv
         .client
@@ -590,6 +592,10 @@ async fn run() -> BenchResult<()> {
     let mut rows = Vec::new();
     let mut result = Ok(());
     for mesh in meshes.split(',').map(str::trim).filter(|m| !m.is_empty()) {
+        if let Some(line) = skip_absent(mesh) {
+            println!("{line}");
+            continue;
+        }
         result = bench_mesh(&srv, mesh, reps, &mut rows).await;
         if result.is_err() {
             break;

@@ -13,7 +13,10 @@ use deformd::deform::{
 };
 use deformd::mesh::{Topology, TriMesh};
 
+mod common;
 mod oracle;
+
+use common::data_path;
 
 /// `grid(16, 4, 8.0, 2.0, 0.15)` of `algorithms_checks/mesh.py`: a 17×5 vertex
 /// strip on [0,8]×[0,2].
@@ -387,21 +390,20 @@ fn vertex_in_degenerate_faces_only_is_finite() {
     assert!(max_abs(&out.solution.positions, &map(&mesh, moved)) < 1e-10);
 }
 
-/// A shared test mesh, read with the crate's OBJ reader.
-fn read_obj(path: &str) -> TriMesh {
-    let s = deformd::mesh::io::obj::read_obj(&std::fs::read(path).unwrap()).unwrap();
+/// A test mesh of `tests/data/meshes`, read with the crate's OBJ reader.
+fn read_obj(name: &str) -> TriMesh {
+    let path = data_path(&format!("meshes/{name}"));
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let s = deformd::mesh::io::obj::read_obj(&bytes).unwrap();
     TriMesh::new(s.positions, s.triangles).unwrap()
 }
 
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared");
-
 #[test]
 fn bar_scenario_hard_handles() {
-    let mesh = read_obj(&format!("{SHARED}/meshes/bar.obj"));
-    let scen: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(format!("{SHARED}/anchors/scenarios/bar.json")).unwrap(),
-    )
-    .unwrap();
+    let mesh = read_obj("bar.obj");
+    let scen: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data_path("scenarios/bar.json")).unwrap())
+            .unwrap();
     assert_eq!(
         mesh.positions.len(),
         scen["n_vertices"].as_u64().unwrap() as usize

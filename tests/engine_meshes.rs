@@ -16,6 +16,9 @@ use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMet
 use deformd::mesh::io::obj::read_obj;
 use deformd::mesh::{Topology, TriMesh};
 
+mod common;
+use common::data_path;
+
 struct Case {
     mesh: TriMesh,
     fixed: Vec<u32>,
@@ -26,11 +29,10 @@ struct Case {
 }
 
 fn load(name: &str) -> Case {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared");
-    let bytes = std::fs::read(format!("{dir}/meshes/{name}.obj")).unwrap();
+    let bytes = std::fs::read(data_path(&format!("meshes/{name}.obj"))).unwrap();
     let s = read_obj(&bytes).unwrap();
     let mesh = TriMesh::new(s.positions, s.triangles).unwrap();
-    let text = std::fs::read_to_string(format!("{dir}/anchors/scenarios/{name}.json")).unwrap();
+    let text = std::fs::read_to_string(data_path(&format!("scenarios/{name}.json"))).unwrap();
     let j: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(
         j["n_vertices"].as_u64().unwrap() as usize,

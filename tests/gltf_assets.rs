@@ -14,10 +14,17 @@ use deformd::mesh::templates;
 use serde_json::Value;
 
 mod assets;
+mod common;
 use assets::*;
+use common::data_path;
+
+/// Path of a sample of `tests/data/gltf`, as the clients' reports name it.
+fn sample_path(name: &str) -> String {
+    data_path(&format!("gltf/{name}")).display().to_string()
+}
 
 fn shared(name: &str) -> Vec<u8> {
-    std::fs::read(format!("{SHARED}{name}")).unwrap_or_else(|e| panic!("{name}: {e}"))
+    std::fs::read(sample_path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
 fn formats() -> [(&'static str, Format, ExportFormat); 2] {
@@ -729,7 +736,7 @@ fn write_exports(dir: &Path) -> Vec<(PathBuf, Option<String>)> {
         for (e, ext) in [(ExportFormat::Glb, "glb"), (ExportFormat::Gltf, "gltf")] {
             let p = dir.join(format!("{name}.{ext}"));
             std::fs::write(&p, a.export(&moved, e).unwrap()).unwrap();
-            out.push((p, Some(format!("{SHARED}{name}"))));
+            out.push((p, Some(sample_path(&name))));
         }
     }
     out
@@ -745,7 +752,12 @@ fn khronos_validator_and_three_js_accept_every_export() {
     let exports = write_exports(&dir);
     let inputs: Vec<String> = MODELS
         .iter()
-        .flat_map(|(s, _, _)| [format!("{SHARED}{s}.gltf"), format!("{SHARED}{s}.glb")])
+        .flat_map(|(s, _, _)| {
+            [
+                sample_path(&format!("{s}.gltf")),
+                sample_path(&format!("{s}.glb")),
+            ]
+        })
         .collect();
     let files: Vec<String> = exports
         .iter()
@@ -916,10 +928,7 @@ fn shared_accessors_strips_tangents_sparse_and_multiple_buffers() {
 /// are refused from the declared counts, before the reader allocates.
 #[test]
 fn declared_geometry_over_the_limit_is_refused_before_reading() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/gltf/TriangleWithoutIndices.gltf"
-    );
+    let path = data_path("gltf/TriangleWithoutIndices.gltf");
     let base: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
 
     let mut sparse = base.clone();

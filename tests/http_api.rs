@@ -196,7 +196,7 @@ async fn full_sessions_on_the_builtin_bar() {
 #[tokio::test]
 async fn full_sessions_on_spot_uploaded_as_obj() {
     let app = spawn_app().await;
-    let bytes = std::fs::read(shared_mesh("spot.obj")).unwrap();
+    let bytes = std::fs::read(data_path("meshes/spot.obj")).unwrap();
     let t = upload(&app, bytes, "model/obj", "spot").await;
     assert_eq!(t["name"], "spot");
     assert_eq!(t["builtin"], false);

@@ -822,7 +822,7 @@ async fn every_shared_asset_survives_upload_template_and_arap_answers() {
     for (stem, welded, faces) in MODELS {
         for (ext, media) in [("gltf", "model/gltf+json"), ("glb", "model/gltf-binary")] {
             let file = format!("{stem}.{ext}");
-            let src = format!("{SHARED}{file}");
+            let src = data_path(&format!("gltf/{file}")).display().to_string();
             let bytes = std::fs::read(&src).unwrap_or_else(|e| panic!("{src}: {e}"));
 
             // 1. Upload: welded vertices and triangles.
@@ -1074,7 +1074,7 @@ async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
     };
 
     // spot.obj (positions and triangles): glTF vertex i is solver vertex i.
-    let spot = std::fs::read(shared_mesh("spot.obj")).expect("spot.obj");
+    let spot = std::fs::read(data_path("meshes/spot.obj")).expect("spot.obj");
     let t = upload(&app, spot, "model/obj", "spot").await;
     let tid = t["id"].as_str().expect("id").to_string();
     let rest = rest_positions(&app, &tid).await;

@@ -798,10 +798,7 @@ async fn underconstrained_lse_is_unsolvable_and_changes_nothing() {
 #[tokio::test]
 async fn unsupported_gltf_extensions_are_named() {
     let app = spawn_app().await;
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../shared/gltf/TriangleWithoutIndices.gltf"
-    );
+    let path = data_path("gltf/TriangleWithoutIndices.gltf");
     let base: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
     let (_, before) = app.get_json("/v1/templates").await;
     for ext in [

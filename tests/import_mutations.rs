@@ -5,7 +5,7 @@
 
 use deformd::mesh::io::{Asset, ExportFormat, Format};
 
-const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/gltf/");
+mod common;
 
 /// xorshift64*: a fixed sequence, so a failure reproduces.
 struct Rng(u64);
@@ -68,7 +68,7 @@ fn survive(name: &str, bytes: &[u8], format: Format, rounds: usize) {
 
 #[test]
 fn mutated_gltf_samples_never_panic() {
-    for entry in std::fs::read_dir(SHARED).unwrap() {
+    for entry in std::fs::read_dir(common::data_path("gltf")).unwrap() {
         let path = entry.unwrap().path();
         let format = match path.extension().and_then(|e| e.to_str()) {
             Some("glb") => Format::Glb,

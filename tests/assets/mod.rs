@@ -9,8 +9,6 @@ use std::process::Command;
 
 use serde_json::Value;
 
-pub const SHARED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/gltf/");
-
 /// (file stem, welded solver vertices, triangles), from SOURCES.md's table.
 /// SimpleMeshes is the documented exception: its one mesh is instanced by
 /// two nodes and the importer welds per world transform (src/mesh/io/asset.rs,

@@ -1,5 +1,6 @@
 //! Test harness: spawn the real router on 127.0.0.1:0 with a oneshot
-//! shutdown (like zero2prod's `spawn_app`), plus small HTTP helpers.
+//! shutdown (like zero2prod's `spawn_app`), plus small HTTP helpers and the
+//! path of the test data in `tests/data`.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -226,9 +227,13 @@ pub async fn problem(r: reqwest::Response, status: u16, kind: &str) -> Value {
     v
 }
 
-/// Path to a shared test mesh.
-pub fn shared_mesh(name: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/meshes")).join(name)
+/// Path of a file of the repository's test data, `tests/data/{rel}`, e.g.
+/// `data_path("meshes/bunny.obj")`, `data_path("gltf/Box.glb")`,
+/// `data_path("scenarios/bar.json")`.
+pub fn data_path(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(rel)
 }
 
 /// Upload a file; returns the TemplateSummary.
