@@ -2,8 +2,13 @@
 //! (../shared/gltf, see its SOURCES.md), the built-in templates and OBJ/OFF
 //! conversions: welded counts, zero-displacement fidelity, seam coherence,
 //! accessor bounds, preserved materials/images/UVs/skins, malformed-input
-//! refusals, and (when tests/clients/node_modules is installed) the Khronos
-//! validator and three.js over every export.
+//! refusals, and the Khronos validator and three.js over every export.
+//!
+//! The validator/three.js test needs the Node clients and is `#[ignore]`d:
+//! `cargo test` reports it as ignored; after `npm ci` in tests/clients,
+//! `cargo test --test gltf_assets -- --ignored` runs it (`.ci/run` does).
+//! Under `CI=true`, `node_clients_are_installed_under_ci` fails when the
+//! clients are absent (tests/assets/mod.rs).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -743,10 +748,14 @@ fn write_exports(dir: &Path) -> Vec<(PathBuf, Option<String>)> {
 }
 
 #[test]
+fn node_clients_are_installed_under_ci() {
+    require_clients_under_ci();
+}
+
+#[test]
+#[ignore = "needs `npm ci` in tests/clients; run with -- --ignored"]
 fn khronos_validator_and_three_js_accept_every_export() {
-    if !clients_installed() {
-        return;
-    }
+    require_clients();
     let dir = std::env::temp_dir().join(format!("deformd-gltf-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let exports = write_exports(&dir);

@@ -3,11 +3,17 @@
 //! SOURCES.md) is uploaded over HTTP, fetched back as a template, deformed
 //! by an `arap` session and fetched as GLB, `.gltf` and JSON. The answers are
 //! read with the `gltf` crate and compared with the upload (structure,
-//! subtrees, accessor data, node-local positions, seams, bounds), and — when
-//! tests/clients/node_modules is installed — run through the Khronos
-//! glTF-Validator and three.js's GLTFLoader in one batch per client. OBJ
-//! (spot.obj, a textured cube with `v/vt/vn`) and OFF uploads get the same
-//! treatment in the formats they have.
+//! subtrees, accessor data, node-local positions, seams, bounds), and run
+//! through the Khronos glTF-Validator and three.js's GLTFLoader in one batch
+//! per client. OBJ (spot.obj, a textured cube with `v/vt/vn`) and OFF uploads
+//! get the same treatment in the formats they have.
+//!
+//! The two client tests (`*_clients_accept_*`) need the Node clients and are
+//! `#[ignore]`d: `cargo test` reports them as ignored; after `npm ci` in
+//! tests/clients, `cargo test --test http_assets -- --ignored` runs them
+//! (`.ci/run` does). Each produces its files through the same checks as its
+//! default-suite twin. Under `CI=true`, `node_clients_are_installed_under_ci`
+//! fails when the clients are absent (tests/assets/mod.rs).
 //!
 //! Set `DEFORMD_ASSET_TABLE=1` to print the per-asset figures (counts,
 //! validator and three.js results) on stderr.
@@ -813,10 +819,9 @@ struct Row {
     answer_glb: String,
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn every_shared_asset_survives_upload_template_and_arap_answers() {
-    let app = spawn_app().await;
-    let dir = TempDir::new("http-assets");
+/// Uploads every shared asset, checks its template and `arap` answers, and
+/// writes them to `dir`: the files with their uploads, and the table rows.
+async fn shared_asset_answers(app: &TestApp, dir: &TempDir) -> (Vec<Output>, Vec<Row>) {
     let mut outputs = Vec::new();
     let mut rows = Vec::new();
     for (stem, welded, faces) in MODELS {
@@ -826,12 +831,12 @@ async fn every_shared_asset_survives_upload_template_and_arap_answers() {
             let bytes = std::fs::read(&src).unwrap_or_else(|e| panic!("{src}: {e}"));
 
             // 1. Upload: welded vertices and triangles.
-            let t = upload(&app, bytes.clone(), media, &file).await;
+            let t = upload(app, bytes.clone(), media, &file).await;
             assert_eq!(t["name"], file.as_str());
             assert_eq!(t["vertices"], welded, "{file}: welded vertices");
             assert_eq!(t["faces"], faces, "{file}: faces");
             let tid = t["id"].as_str().expect("id").to_string();
-            let rest = rest_positions(&app, &tid).await;
+            let rest = rest_positions(app, &tid).await;
             assert_eq!(rest.len(), welded, "{file}");
             let up = Upload::new(&file, &bytes, rest.clone());
             // One solver vertex per seam group (split copies + singletons).
@@ -844,9 +849,9 @@ async fn every_shared_asset_survives_upload_template_and_arap_answers() {
 
             // 2. The template comes back unchanged in meaning.
             let path = format!("/v1/templates/{tid}");
-            let (_, tglb) = get_bytes(&app, &path, "model/gltf-binary").await;
+            let (_, tglb) = get_bytes(app, &path, "model/gltf-binary").await;
             let (_, tgltf) =
-                get_bytes(&app, &format!("{path}?format=gltf"), "model/gltf+json").await;
+                get_bytes(app, &format!("{path}?format=gltf"), "model/gltf+json").await;
             for (body, form) in [(&tglb, "glb"), (&tgltf, "gltf")] {
                 let what = format!("{file}: template as {form}");
                 let out = parse(body, &what);
@@ -855,7 +860,7 @@ async fn every_shared_asset_survives_upload_template_and_arap_answers() {
             }
 
             // 3. An arap session's answers.
-            let d = deform(&app, &tid, &rest, &file).await;
+            let d = deform(app, &tid, &rest, &file).await;
             for (body, form) in [(&d.glb, "glb"), (&d.gltf, "gltf")] {
                 let what = format!("{file}: arap answer as {form}");
                 let out = parse(body, &what);
@@ -915,11 +920,31 @@ async fn every_shared_asset_survives_upload_template_and_arap_answers() {
             }
         }
     }
-    app.stop().await;
+    (outputs, rows)
+}
 
-    if !clients_installed() {
-        return;
-    }
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_shared_asset_survives_upload_template_and_arap_answers() {
+    let app = spawn_app().await;
+    let dir = TempDir::new("http-assets");
+    let (outputs, _) = shared_asset_answers(&app, &dir).await;
+    assert_eq!(outputs.len(), 4 * 2 * MODELS.len());
+    app.stop().await;
+}
+
+#[test]
+fn node_clients_are_installed_under_ci() {
+    require_clients_under_ci();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs `npm ci` in tests/clients; run with -- --ignored"]
+async fn validator_and_three_js_clients_accept_every_shared_asset_answer() {
+    require_clients();
+    let app = spawn_app().await;
+    let dir = TempDir::new("http-assets");
+    let (outputs, rows) = shared_asset_answers(&app, &dir).await;
+    app.stop().await;
     let reports = check_clients(&outputs, &HashMap::new());
     if std::env::var_os("DEFORMD_ASSET_TABLE").is_some() {
         eprintln!(
@@ -1059,10 +1084,13 @@ fn check_converted(bytes: &[u8], what: &str) -> Drawn {
     p
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
-    let app = spawn_app().await;
-    let dir = TempDir::new("http-assets-obj");
+/// Uploads spot.obj and a textured cube as OBJ and OFF, checks their `arap`
+/// answers and writes them to `dir`: the files, and per file the (meshes,
+/// vertices) three.js must count.
+async fn converted_answers(
+    app: &TestApp,
+    dir: &TempDir,
+) -> (Vec<Output>, HashMap<String, (u64, u64)>) {
     let mut outputs = Vec::new();
     let mut expect = HashMap::new();
     let mut keep = |name: &str, body: &[u8], meshes: u64, vertices: usize| {
@@ -1075,11 +1103,11 @@ async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
 
     // spot.obj (positions and triangles): glTF vertex i is solver vertex i.
     let spot = std::fs::read(data_path("meshes/spot.obj")).expect("spot.obj");
-    let t = upload(&app, spot, "model/obj", "spot").await;
+    let t = upload(app, spot, "model/obj", "spot").await;
     let tid = t["id"].as_str().expect("id").to_string();
-    let rest = rest_positions(&app, &tid).await;
+    let rest = rest_positions(app, &tid).await;
     assert_eq!(t["vertices"], rest.len());
-    let d = deform(&app, &tid, &rest, "spot.obj").await;
+    let d = deform(app, &tid, &rest, "spot.obj").await;
     for (body, form) in [(&d.glb, "glb"), (&d.gltf, "gltf")] {
         let what = format!("spot.obj arap answer as {form}");
         let p = check_converted(body, &what);
@@ -1098,16 +1126,16 @@ async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
 
     // A textured cube: TEXCOORD_0 per glTF vertex is its OBJ corner's `vt`.
     let cube = Cube::new();
-    let t = upload(&app, cube.obj().into_bytes(), "model/obj", "cube").await;
+    let t = upload(app, cube.obj().into_bytes(), "model/obj", "cube").await;
     assert_eq!(t["vertices"], 8);
     assert_eq!(t["faces"], 12);
     let tid = t["id"].as_str().expect("id").to_string();
-    let rest = rest_positions(&app, &tid).await;
+    let rest = rest_positions(app, &tid).await;
     assert_eq!(rest, cube.positions, "OBJ solver indices are the file's");
     // Distinct (position, uv) corners of the file.
     let corners: BTreeSet<(usize, usize)> = cube.faces.iter().flatten().copied().collect();
     let (_, tgltf) = get_bytes(
-        &app,
+        app,
         &format!("/v1/templates/{tid}?format=gltf"),
         "model/gltf+json",
     )
@@ -1147,7 +1175,7 @@ async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
         });
         assert!(on_face, "cube: triangle {tri:?} spans two faces");
     }
-    let d = deform(&app, &tid, &rest, "cube.obj").await;
+    let d = deform(app, &tid, &rest, "cube.obj").await;
     for (body, form) in [(&d.glb, "glb"), (&d.gltf, "gltf")] {
         let what = format!("cube.obj arap answer as {form}");
         let p = check_converted(body, &what);
@@ -1168,13 +1196,13 @@ async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
     }
 
     // The same cube as OFF: no UVs, glTF vertex i = file vertex i.
-    let t = upload(&app, cube.off().into_bytes(), "model/off", "cube-off").await;
+    let t = upload(app, cube.off().into_bytes(), "model/off", "cube-off").await;
     assert_eq!(t["vertices"], 8);
     assert_eq!(t["faces"], 12);
     let tid = t["id"].as_str().expect("id").to_string();
-    let rest = rest_positions(&app, &tid).await;
+    let rest = rest_positions(app, &tid).await;
     assert_eq!(rest, cube.positions);
-    let d = deform(&app, &tid, &rest, "cube.off").await;
+    let d = deform(app, &tid, &rest, "cube.off").await;
     for (body, form) in [(&d.glb, "glb"), (&d.gltf, "gltf")] {
         let what = format!("cube.off arap answer as {form}");
         let p = check_converted(body, &what);
@@ -1187,11 +1215,26 @@ async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
         }
         keep(&format!("cube-off.arap.{form}"), body, 1, 8);
     }
-    app.stop().await;
+    (outputs, expect)
+}
 
-    if !clients_installed() {
-        return;
-    }
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn obj_and_off_uploads_answer_valid_gltf_with_their_uvs() {
+    let app = spawn_app().await;
+    let dir = TempDir::new("http-assets-obj");
+    let (outputs, _) = converted_answers(&app, &dir).await;
+    assert_eq!(outputs.len(), 3 * 2);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs `npm ci` in tests/clients; run with -- --ignored"]
+async fn validator_and_three_js_clients_accept_obj_and_off_answers() {
+    require_clients();
+    let app = spawn_app().await;
+    let dir = TempDir::new("http-assets-obj");
+    let (outputs, expect) = converted_answers(&app, &dir).await;
+    app.stop().await;
     let reports = check_clients(&outputs, &expect);
     if std::env::var_os("DEFORMD_ASSET_TABLE").is_some() {
         for o in &outputs {

@@ -1,6 +1,13 @@
 //! What the glTF asset tests share: the shared samples with their expected
 //! counts, f32 comparisons, and the third-party clients (Khronos
 //! glTF-Validator, three.js) run through node.
+//!
+//! The client tests are `#[ignore]`d, so `cargo test` lists them as ignored
+//! (and counts them in its summary) rather than passing them unrun; they run
+//! with `cargo test --test NAME -- --ignored` after `npm ci` in tests/clients,
+//! as `.ci/run` does. Run without the clients they fail. Under `CI=true`
+//! (which `.ci/run` exports) absent clients also fail the default suite, in
+//! each file's `node_clients_are_installed_under_ci`.
 #![allow(dead_code)]
 
 use std::collections::{BTreeSet, HashMap};
@@ -49,16 +56,31 @@ pub fn clients_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients")
 }
 
-/// Whether `npm ci` has installed the clients; says so when it has not.
-pub fn clients_installed() -> bool {
-    let ok = clients_dir().join("node_modules").exists();
-    if !ok {
-        eprintln!(
-            "SKIPPED: tests/clients/node_modules is absent (run `npm ci` in tests/clients); \
-             the validator and three.js checks did not run"
-        );
+/// Whether the environment says this is a CI run (`CI` set, and not to
+/// `false` or `0`).
+pub fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false" && v != "0")
+}
+
+/// Fails unless `npm ci` has installed the clients: the first line of every
+/// client test, and of the whole default suite under `CI=true` (see
+/// [`require_clients_under_ci`]).
+pub fn require_clients() {
+    let modules = clients_dir().join("node_modules");
+    assert!(
+        modules.is_dir(),
+        "{} is absent: run `npm ci` in tests/clients (bash .ci/run does) \
+         for the Khronos glTF-Validator and three.js checks",
+        modules.display()
+    );
+}
+
+/// Under `CI=true`, [`require_clients`]; a local run without the clients
+/// shows the client tests as ignored instead.
+pub fn require_clients_under_ci() {
+    if in_ci() {
+        require_clients();
     }
-    ok
 }
 
 /// Run a client script over every file at once; one JSON report per file.
