@@ -4,12 +4,10 @@
 //! positions, no flipped triangles for the translation (ARAP and Laplacian),
 //! ARAP energy decreasing over the iterations.
 //!
-//! Bunny (34,834 vertices) runs with the Laplacian and ARAP; its LSE system
-//! and the ARAP timing are `#[ignore]`d: `cargo test --release --test
-//! engine_meshes -- --ignored --nocapture --test-threads 1`.
+//! Bunny (34,834 vertices) runs with all three methods; timings are in
+//! `benches/engine.rs`.
 
 use std::sync::Arc;
-use std::time::Instant;
 
 use deformd::deform::arap::Arap;
 use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weights};
@@ -126,11 +124,21 @@ fn check_mesh(name: &str, methods: &[Method]) {
     let case = load(name);
     let mesh = Arc::new(case.mesh.clone());
     let topo = Arc::new(Topology::build(&case.mesh));
+    // ARAP positions per scenario, from the shared factorization.
+    let mut arap_positions = Vec::new();
     for &method in methods {
-        for scenario in ["translate", "rotate45"] {
+        // Both scenarios constrain the same vertices: one factorization.
+        let mut d = Deformer::new(mesh.clone(), topo.clone(), params(method));
+        for (k, scenario) in ["translate", "rotate45"].into_iter().enumerate() {
             let c = case.constraints(scenario);
-            let mut d = Deformer::new(mesh.clone(), topo.clone(), params(method));
+            // Iterative methods start from rest in every scenario.
+            d.reset();
             let out = d.deform(&c).unwrap();
+            assert_eq!(
+                out.refactorized,
+                k == 0,
+                "{name} {scenario} {method:?}: factorized once for both scenarios"
+            );
             let p = &out.solution.positions;
             assert!(
                 out.max_constraint_error <= 1e-9 * case.diag,
@@ -151,15 +159,23 @@ fn check_mesh(name: &str, methods: &[Method]) {
                 let f = flipped(&case.mesh, p);
                 assert_eq!(f, 0, "{name} {scenario} {method:?}: {f} flipped faces");
             }
+            if method == Method::Arap {
+                arap_positions.push(out.solution.positions);
+            }
         }
     }
     if methods.contains(&Method::Arap) {
-        // Energy decreasing over the iterations (weights clamped at 0).
-        for scenario in ["translate", "rotate45"] {
+        // Energy decreasing over the iterations (weights clamped at 0), and a
+        // fresh factorization giving the same positions: solves are deterministic.
+        for (scenario, reused) in ["translate", "rotate45"].into_iter().zip(&arap_positions) {
             let layout =
                 Layout::resolve(&case.mesh.positions, &topo, &case.constraints(scenario)).unwrap();
             let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
-            arap.solve(&layout, &case.mesh.positions).unwrap();
+            let s = arap.solve(&layout, &case.mesh.positions).unwrap();
+            assert!(
+                &s.positions == reused,
+                "{name} {scenario}: a fresh ARAP solve differs from the Deformer's"
+            );
             let h = arap.energy_history();
             assert_eq!(h.len(), 10);
             for k in 1..h.len() {
@@ -195,48 +211,16 @@ fn bunny_laplacian_arap() {
     check_mesh("bunny", &[Method::Laplacian, Method::Arap]);
 }
 
-/// LSE on bunny: a 104,502-unknown coupled system (nnz(MᵀM) ≈ 6.0 M, a factor
-/// of ≈ 35 M values, ≈ 0.5 GB): too heavy for the default suite.
+/// LSE on bunny: a 104,502-unknown coupled system (nnz(MᵀM) ≈ 6.0 M, a
+/// factor of ≈ 35 M values, ≈ 0.5 GB), which the default
+/// `limits.max_lse_vertices` admits. Both scenarios share one factorization.
 #[test]
-#[ignore = "bunny LSE needs ~1 GB: run in release with --ignored"]
 fn bunny_lse() {
+    let limit = deformd::config::Config::default().limits.max_lse_vertices;
+    let n = load("bunny").mesh.positions.len();
+    assert!(
+        n <= limit,
+        "bunny ({n} vertices) is over max_lse_vertices {limit}"
+    );
     check_mesh("bunny", &[Method::Lse]);
-}
-
-/// Release-mode timing of ARAP on bunny against the harness figures
-/// (CGAL 0.33 s prepare / 0.62 s for 10 iterations; libigl 0.44 s / 0.45 s).
-/// Best of 5 runs (other processes share the 2 cores).
-#[test]
-#[ignore = "timing: run in release with --ignored --nocapture"]
-fn bunny_arap_timing() {
-    let case = load("bunny");
-    let topo = Topology::build(&case.mesh);
-    for scenario in ["translate", "rotate45"] {
-        let c = case.constraints(scenario);
-        let layout = Layout::resolve(&case.mesh.positions, &topo, &c).unwrap();
-        let (mut t_new, mut t_prep, mut t_solve) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
-        let mut reference: Option<Vec<[f64; 3]>> = None;
-        let mut energy = 0.0;
-        for _ in 0..5 {
-            let t0 = Instant::now();
-            let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
-            let t1 = Instant::now();
-            assert!(arap.prepare(&layout).unwrap());
-            let t2 = Instant::now();
-            let s = arap.solve(&layout, &case.mesh.positions).unwrap();
-            let t3 = Instant::now();
-            t_new = t_new.min((t1 - t0).as_secs_f64());
-            t_prep = t_prep.min((t2 - t1).as_secs_f64());
-            t_solve = t_solve.min((t3 - t2).as_secs_f64());
-            assert_eq!(s.iterations, 10);
-            energy = s.energy.unwrap();
-            match &reference {
-                None => reference = Some(s.positions),
-                Some(r) => assert_eq!(r, &s.positions, "solves are deterministic"),
-            }
-        }
-        println!(
-            "bunny {scenario}: new {t_new:.4} s, prepare {t_prep:.4} s, 10 iterations {t_solve:.4} s, energy {energy:.6e}"
-        );
-    }
 }
