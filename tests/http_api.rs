@@ -495,3 +495,53 @@ async fn roi_keeps_everything_outside_it_at_rest() {
             .all(|&v| x[v as usize][0] > rest[v as usize][0] + 0.01));
     }
 }
+
+/// Two handles that share a vertex: the shared vertex takes the target of
+/// the handle listed last (hard constraints), in either order.
+#[tokio::test]
+async fn a_vertex_in_two_handles_takes_the_last_handles_target() {
+    let app = spawn_app().await;
+    let rest = rest(&app, "bar").await;
+    let s = app
+        .session(json!({"template": "bar", "method": "laplacian", "anchors": {"box": big_box(-1.0, 0.05)}}))
+        .await;
+    let id = s["id"].as_str().unwrap().to_string();
+    let top = band(&rest, 1, 0.95, 2.0);
+    assert!(top.len() >= 3);
+    let (a, b, c) = (top[0], top[1], top[2]);
+    let (ta, tc) = ([0.1, 0.0, 0.0], [0.0, 0.0, 0.2]);
+    let moved = |v: u32, t: [f64; 3]| {
+        let r = rest[v as usize];
+        [r[0] + t[0], r[1] + t[1], r[2] + t[2]]
+    };
+    for (revision, first_ac) in [(1, true), (2, false)] {
+        let h_ab = json!({"vertices": [a, b], "translation": ta});
+        let h_bc = json!({"vertices": [b, c], "translation": tc});
+        let handles = if first_ac { [h_ab, h_bc] } else { [h_bc, h_ab] };
+        let r = app
+            .client
+            .put(app.at(&format!("/v1/sessions/{id}/handles?format=json")))
+            .json(&json!({ "handles": handles }))
+            .send()
+            .await
+            .expect("PUT");
+        assert_eq!(r.status().as_u16(), 200);
+        let v: Value = r.json().await.expect("json");
+        assert_eq!(v["revision"], revision);
+        assert!(v["max_constraint_error"].as_f64().unwrap() < 1e-9, "{v}");
+        let p = positions(&v);
+        let tb = if first_ac { tc } else { ta };
+        for (vertex, t) in [(a, ta), (b, tb), (c, tc)] {
+            let e = max_diff(&[p[vertex as usize]], &[moved(vertex, t)]);
+            assert!(
+                e < 1e-9,
+                "handles {handles:?}: vertex {vertex} is {e} off its target"
+            );
+        }
+        // The mesh the session keeps agrees.
+        let (rev, kept) = app.state(&id).await;
+        assert_eq!(rev, revision);
+        assert!(max_diff(&kept, &p) < 1e-12);
+    }
+    app.stop().await;
+}
