@@ -152,8 +152,8 @@ fn uniform_scale_is_not_reproduced() {
     let mut d = deformer(&mesh, Weights::Uniform);
     let got = d.deform(&hard(handles_to(&h, scale, &mesh))).unwrap();
     let e = max_abs(&got.solution.positions, &want);
-    // numpy oracle (t2_lse.py, uniform L, hard handles): 0.6389788590299622.
-    assert!((e - 0.6389788590299622).abs() < 1e-9, "{e}");
+    // numpy oracle (t2_lse.py, uniform L, hard handles): 0.638978859029953.
+    assert!((e - 0.638978859029953).abs() < 1e-9, "{e}");
     assert!(e > 0.1 * width);
     let mut d = deformer(&mesh, Weights::Cotangent);
     let got = d.deform(&hard(handles_to(&h, scale, &mesh))).unwrap();

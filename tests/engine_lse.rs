@@ -101,7 +101,7 @@ fn uniform_scale_is_exact() {
         let scaled: Vec<[f64; 3]> = m.positions.iter().map(|&p| f(p)).collect();
         let (x, _, _) = solve(&mut lse, &m, &topo, &h, &f, None);
         let err = max_err(&x, &scaled);
-        // t2_lse.py: 2.6e-13 (the naive Laplacian misses by 0.64).
+        // t2_lse.py: 9.9e-14 (the naive Laplacian misses by 0.64).
         assert!(err < 1e-9 * diag(&scaled), "{w:?}: {err}");
     }
 }
@@ -116,7 +116,7 @@ fn linearised_similarity_is_exact() {
         let target: Vec<[f64; 3]> = m.positions.iter().map(|&p| f(p)).collect();
         let (x, e, _) = solve(&mut lse, &m, &topo, &hs, &f, None);
         let err = max_err(&x, &target);
-        // t2_lse.py: 3.9e-13 (naive: 0.40).
+        // t2_lse.py: 1.5e-13 (naive: 0.40).
         assert!(err < 1e-9 * diag(&target), "{w:?}: {err}");
         assert!(e < 1e-18, "{w:?}: energy {e}");
     }
