@@ -1,8 +1,9 @@
 //! End-to-end HTTP latency benchmark of one handle move.
 //!
-//! Run: `CARGO_TARGET_DIR=/root/.cache/deformd-target cargo bench --bench http`
-//! (release profile). Environment: `BENCH_REPS` (default 15) handle moves per
-//! (mesh, method, format); `BENCH_MESHES` (default `spot,bunny`).
+//! Run: `cargo bench --bench http` (release profile, built under
+//! `$CARGO_TARGET_DIR`, default `target`). Environment: `BENCH_REPS` (default
+//! 15) handle moves per (mesh, method, format); `BENCH_MESHES` (default
+//! `spot,bunny`).
 //!
 //! The real router is served in-process on 127.0.0.1:0 (loopback only) with a
 //! fresh temporary data directory, exactly as the integration tests spawn it.
