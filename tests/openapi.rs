@@ -1,26 +1,41 @@
 //! Keeps `proto/openapi.yaml` honest against the crate and the live server.
 //!
-//! The spec is read with a small parser for the plain YAML subset the file keeps
-//! to (see its header), giving a `serde_json::Value`; schemas are checked with a
-//! small JSON Schema validator covering the keywords the spec uses (an unknown
-//! keyword is an error, so nothing is silently skipped). Then:
+//! The spec is read with `serde_norway` (YAML) into a `serde_json::Value`
+//! and registered, whole, as one JSON Schema 2020-12 resource with the
+//! `jsonschema` crate, so every schema is checked at its place in the spec
+//! (by JSON pointer) and its `$ref`s resolve there. Then:
 //! - static: version, the route list, operation ids, response descriptions,
-//!   `$ref`s, and every example valid against its schema;
-//! - live (the real `deformd` binary on 127.0.0.1:0 with a temporary data dir):
-//!   every spec route is served (not the router's no-route answer, not 405),
-//!   methods outside the spec are not, every request-body example is accepted
-//!   against the built-in `bar` template, an unknown field is rejected where
-//!   the spec says `additionalProperties: false`, and the answers validate
-//!   against the spec's response schemas.
+//!   `$ref`s, every schema valid against a strict 2020-12 meta-schema (a
+//!   misspelt keyword, which a validator would ignore, is an error), and
+//!   every example valid against its schema;
+//! - live (the real `deformd` binary on 127.0.0.1:0 with a temporary data dir,
+//!   spoken to with `reqwest`): every spec route is served (not the router's
+//!   no-route answer, not 405), methods outside the spec are not, every
+//!   request-body example is accepted against the built-in `bar` template, an
+//!   unknown field is rejected where the spec says
+//!   `additionalProperties: false`, and the answers validate against the
+//!   spec's response schemas (formats such as `date-time` included).
 
-use serde_json::{json, Map, Value};
+mod common;
+
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use common::TempDir;
+use jsonschema::{Draft, Registry, Validator};
+use serde_json::{json, Value};
+
 const SPEC_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/proto/openapi.yaml");
+
+/// The URI the spec is registered under: schemas are referenced as
+/// `SPEC_URI#<JSON pointer>`, and the spec's own `#/...` references resolve
+/// against it.
+const SPEC_URI: &str = "urn:deformd:openapi";
+
+/// The URI of [`strict_dialect`].
+const STRICT_URI: &str = "urn:deformd:strict-dialect";
 
 /// The routes the service serves: (method, path). Must equal the spec's list.
 const KNOWN_ROUTES: &[(&str, &str)] = &[
@@ -45,470 +60,160 @@ const HTTP_METHODS: &[&str] = &[
 ];
 
 // ---------------------------------------------------------------------------
-// A parser for the YAML subset of proto/openapi.yaml.
+// The spec and its schemas.
 
-/// Parses block mappings and sequences, one scalar per line (plain, single- or
-/// double-quoted), one-line JSON flow collections, `|`/`|-` block scalars and
-/// whole-line comments. Anything else is an error naming the line.
-fn parse_yaml(src: &str) -> Result<Value, String> {
-    let mut p = Yaml {
-        lines: src.lines().map(str::to_owned).collect(),
-        pos: 0,
-    };
-    let Some((indent, _)) = p.peek()? else {
-        return Err("empty document".into());
-    };
-    let v = p.node(indent)?;
-    if let Some((_, text)) = p.peek()? {
-        return Err(format!("line {}: unexpected `{text}`", p.pos + 1));
-    }
-    Ok(v)
-}
-
-struct Yaml {
-    lines: Vec<String>,
-    pos: usize,
-}
-
-impl Yaml {
-    /// The next significant line as (indent, text), skipping blanks and comments.
-    fn peek(&mut self) -> Result<Option<(usize, String)>, String> {
-        while self.pos < self.lines.len() {
-            let line = &self.lines[self.pos];
-            let trimmed = line.trim();
-            if trimmed.is_empty() || trimmed.starts_with('#') {
-                self.pos += 1;
-                continue;
-            }
-            if line.starts_with('\t') || line.contains(" \t") {
-                return Err(format!("line {}: tab in indentation", self.pos + 1));
-            }
-            let indent = line.len() - line.trim_start().len();
-            return Ok(Some((indent, line.trim().to_owned())));
-        }
-        Ok(None)
-    }
-
-    fn node(&mut self, indent: usize) -> Result<Value, String> {
-        match self.peek()? {
-            Some((_, text)) if is_seq_item(&text) => self.seq(indent),
-            Some(_) => self.map(indent),
-            None => Ok(Value::Null),
-        }
-    }
-
-    fn map(&mut self, indent: usize) -> Result<Value, String> {
-        let mut m = Map::new();
-        while let Some((ind, text)) = self.peek()? {
-            if ind < indent || (ind == indent && is_seq_item(&text)) {
-                break;
-            }
-            if ind > indent {
-                return Err(format!("line {}: unexpected indentation", self.pos + 1));
-            }
-            let line_no = self.pos + 1;
-            let (key, rest) =
-                split_key(&text).ok_or(format!("line {line_no}: expected `key: value`"))?;
-            self.pos += 1;
-            let value = self.value_after_key(indent, &rest, line_no)?;
-            if m.insert(key.clone(), value).is_some() {
-                return Err(format!("line {line_no}: duplicate key `{key}`"));
-            }
-        }
-        Ok(Value::Object(m))
-    }
-
-    fn seq(&mut self, indent: usize) -> Result<Value, String> {
-        let mut items = Vec::new();
-        while let Some((ind, text)) = self.peek()? {
-            if ind != indent || !is_seq_item(&text) {
-                if ind > indent {
-                    return Err(format!("line {}: unexpected indentation", self.pos + 1));
-                }
-                break;
-            }
-            let line_no = self.pos + 1;
-            let rest = text[1..].trim_start().to_owned();
-            if rest.is_empty() {
-                self.pos += 1;
-                items.push(match self.peek()? {
-                    Some((ind2, _)) if ind2 > indent => self.node(ind2)?,
-                    _ => Value::Null,
-                });
-            } else if !rest.starts_with(['{', '[']) && split_key(&rest).is_some() {
-                // `- key: value` opens a mapping whose keys sit where `key` does.
-                let inner = indent + (text.len() - rest.len());
-                self.lines[self.pos] = format!("{}{}", " ".repeat(inner), rest);
-                items.push(self.map(inner)?);
-            } else {
-                self.pos += 1;
-                items.push(scalar(&rest).map_err(|e| format!("line {line_no}: {e}"))?);
-            }
-        }
-        Ok(Value::Array(items))
-    }
-
-    fn value_after_key(
-        &mut self,
-        indent: usize,
-        rest: &str,
-        line_no: usize,
-    ) -> Result<Value, String> {
-        if rest.is_empty() {
-            return match self.peek()? {
-                Some((ind, _)) if ind > indent => self.node(ind),
-                Some((ind, text)) if ind == indent && is_seq_item(&text) => self.seq(ind),
-                _ => Ok(Value::Null),
-            };
-        }
-        if rest == "|" || rest == "|-" {
-            return Ok(Value::String(self.block_scalar(indent, rest == "|")));
-        }
-        scalar(rest).map_err(|e| format!("line {line_no}: {e}"))
-    }
-
-    /// The lines of a `|` block scalar: everything indented deeper than its key.
-    fn block_scalar(&mut self, indent: usize, keep_newline: bool) -> String {
-        let mut body: Vec<String> = Vec::new();
-        let mut block_indent = None;
-        while self.pos < self.lines.len() {
-            let line = &self.lines[self.pos];
-            let ind = line.len() - line.trim_start().len();
-            if line.trim().is_empty() {
-                body.push(String::new());
-            } else if ind > indent {
-                let bi = *block_indent.get_or_insert(ind);
-                body.push(line.get(bi.min(ind)..).unwrap_or("").to_owned());
-            } else {
-                break;
-            }
-            self.pos += 1;
-        }
-        while body.last().is_some_and(String::is_empty) {
-            body.pop();
-        }
-        let mut s = body.join("\n");
-        if keep_newline {
-            s.push('\n');
-        }
-        s
-    }
-}
-
-fn is_seq_item(text: &str) -> bool {
-    text == "-" || text.starts_with("- ")
-}
-
-/// Splits `key: rest` (key plain or quoted); None when the text is not a mapping entry.
-fn split_key(text: &str) -> Option<(String, String)> {
-    let (key, after) = if text.starts_with(['"', '\'']) {
-        let q = text.chars().next()?;
-        let end = text[1..].find(q)? + 1;
-        let raw = &text[..=end];
-        let key = if q == '"' {
-            serde_json::from_str::<String>(raw).ok()?
-        } else {
-            raw[1..raw.len() - 1].to_owned()
-        };
-        (key, &text[end + 1..])
-    } else {
-        let i = text
-            .find(": ")
-            .or_else(|| text.ends_with(':').then(|| text.len() - 1))?;
-        (text[..i].to_owned(), &text[i..])
-    };
-    let after = after.strip_prefix(':')?;
-    if !(after.is_empty() || after.starts_with(' ')) {
-        return None;
-    }
-    Some((key, after.trim().to_owned()))
-}
-
-fn scalar(text: &str) -> Result<Value, String> {
-    if text.starts_with(['{', '[']) {
-        return serde_json::from_str(text)
-            .map_err(|e| format!("flow value is not one-line JSON: {e}"));
-    }
-    if text.starts_with('"') {
-        return serde_json::from_str::<String>(text)
-            .map(Value::String)
-            .map_err(|e| format!("bad double-quoted string: {e}"));
-    }
-    if let Some(inner) = text.strip_prefix('\'') {
-        let inner = inner
-            .strip_suffix('\'')
-            .ok_or("unterminated single-quoted string")?;
-        if inner.replace("''", "").contains('\'') {
-            return Err("a single-quoted string holds a lone `'` (write `''`)".into());
-        }
-        return Ok(Value::String(inner.replace("''", "'")));
-    }
-    if text.starts_with(['`', '@', '&', '*', '!', '|', '>', '%', '?', ',']) {
-        return Err(format!(
-            "plain scalar `{text}` starts with a YAML indicator: quote it"
-        ));
-    }
-    if text.contains(" #") || text.contains(": ") {
-        return Err(format!(
-            "plain scalar `{text}` holds ` #` or `: `: quote it"
-        ));
-    }
-    Ok(match text {
-        "true" => Value::Bool(true),
-        "false" => Value::Bool(false),
-        "null" | "~" => Value::Null,
-        _ => {
-            if let Ok(i) = text.parse::<i64>() {
-                json!(i)
-            } else if text.starts_with(|c: char| c.is_ascii_digit() || c == '-' || c == '.')
-                && text.parse::<f64>().is_ok_and(f64::is_finite)
-            {
-                json!(text.parse::<f64>().unwrap_or_default())
-            } else {
-                Value::String(text.to_owned())
-            }
-        }
+/// JSON Schema 2020-12 as OpenAPI 3.1 writes it (the 2020-12 vocabularies plus
+/// OpenAPI's `example`, `discriminator`, `xml`, `externalDocs`), refusing any
+/// other keyword. `$dynamicAnchor: meta` puts this schema in place of the
+/// 2020-12 meta-schema for every subschema too, the way a dialect extends it
+/// (JSON Schema 2020-12 Core §8.2.3.2; the OpenAPI 3.1 dialect does the same).
+fn strict_dialect() -> Value {
+    json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": STRICT_URI,
+        "$dynamicAnchor": "meta",
+        "$ref": "https://json-schema.org/draft/2020-12/schema",
+        "properties": {
+            "example": true,
+            "discriminator": {"type": "object"},
+            "xml": {"type": "object"},
+            "externalDocs": {"type": "object"}
+        },
+        "unevaluatedProperties": false
     })
 }
 
-#[test]
-fn yaml_subset_parser_reads_what_it_claims() {
-    let src = "a: 1\nb:\n  - x\n  - k: v\n    l: [1, 2]\nc: |\n  line one\n\n  # not a comment\nd: 'it''s'\n\"e f\": \"q\\n\"\ng:\n- 2.5\n- true\nh: 3.1.0\n";
-    let v = parse_yaml(src).expect("parses");
-    assert_eq!(
-        v,
-        json!({"a": 1, "b": ["x", {"k": "v", "l": [1, 2]}], "c": "line one\n\n# not a comment\n",
-               "d": "it's", "e f": "q\n", "g": [2.5, true], "h": "3.1.0"})
-    );
-    for bad in [
-        "a: `x`",
-        "a: 'it's'",
-        "a: b: c",
-        "a: 1 # c",
-        "a: {x: 1}",
-        "a:\n   b: 1\n  c: 2",
-        "a: 1\na: 2",
-    ] {
-        assert!(parse_yaml(bad).is_err(), "{bad:?} should be rejected");
-    }
+/// The parsed spec and a registry holding it (and [`strict_dialect`]).
+struct Spec {
+    doc: Value,
+    registry: Registry<'static>,
 }
 
-fn spec() -> Value {
+fn spec() -> Spec {
     let src = std::fs::read_to_string(SPEC_PATH).expect("proto/openapi.yaml is readable");
-    let v = parse_yaml(&src).unwrap_or_else(|e| panic!("proto/openapi.yaml: {e}"));
+    let doc: Value =
+        serde_norway::from_str(&src).unwrap_or_else(|e| panic!("proto/openapi.yaml: {e}"));
     if let Some(out) = std::env::var_os("OPENAPI_JSON_OUT") {
-        std::fs::write(out, serde_json::to_string_pretty(&v).unwrap_or_default()).ok();
+        std::fs::write(out, serde_json::to_string_pretty(&doc).unwrap_or_default()).ok();
     }
-    v
+    let registry = Registry::new()
+        .draft(Draft::Draft202012)
+        .add(SPEC_URI, doc.clone())
+        .and_then(|r| r.add(STRICT_URI, strict_dialect()))
+        .and_then(|r| r.prepare())
+        .unwrap_or_else(|e| panic!("proto/openapi.yaml as a JSON Schema resource: {e}"));
+    Spec { doc, registry }
 }
 
-// ---------------------------------------------------------------------------
-// A JSON Schema (2020-12) validator for the keywords the spec uses.
-
-const ANNOTATIONS: &[&str] = &[
-    "description",
-    "summary",
-    "title",
-    "format",
-    "default",
-    "examples",
-    "contentMediaType",
-    "readOnly",
-    "writeOnly",
-    "deprecated",
-];
-
-fn resolve<'a>(root: &'a Value, reference: &str) -> Result<&'a Value, String> {
-    let pointer = reference
-        .strip_prefix('#')
-        .ok_or(format!("only local $refs are supported: {reference}"))?;
-    root.pointer(pointer)
-        .ok_or(format!("$ref {reference} does not resolve"))
+/// `s` as one JSON pointer token (RFC 6901: `~` → `~0`, `/` → `~1`).
+fn token(s: &str) -> String {
+    s.replace('~', "~0").replace('/', "~1")
 }
 
-/// Follows a `$ref`-only object (a response, parameter, header) to its target.
-fn deref<'a>(root: &'a Value, v: &'a Value) -> &'a Value {
-    match v.get("$ref").and_then(Value::as_str) {
-        Some(r) => resolve(root, r).map(|t| deref(root, t)).unwrap_or(v),
-        None => v,
-    }
-}
-
-fn type_matches(t: &str, v: &Value) -> bool {
-    match t {
-        "object" => v.is_object(),
-        "array" => v.is_array(),
-        "string" => v.is_string(),
-        "boolean" => v.is_boolean(),
-        "null" => v.is_null(),
-        "number" => v.is_number(),
-        "integer" => v.is_i64() || v.is_u64() || v.as_f64().is_some_and(|f| f.fract() == 0.0),
-        _ => false,
-    }
-}
-
-/// Validates `v` against `schema` (resolved in `root`); errors name the JSON pointer.
-fn validate(root: &Value, schema: &Value, v: &Value, at: &str, errs: &mut Vec<String>) {
-    let Some(s) = schema.as_object() else {
-        if schema == &Value::Bool(false) {
-            errs.push(format!("{at}: no value is allowed here"));
-        }
-        return;
-    };
-    for (k, kv) in s {
-        match k.as_str() {
-            "$ref" => match kv.as_str().map(|r| resolve(root, r)) {
-                Some(Ok(target)) => validate(root, target, v, at, errs),
-                Some(Err(e)) => errs.push(e),
-                None => errs.push(format!("{at}: $ref is not a string")),
-            },
-            "type" => {
-                let ok = match kv {
-                    Value::String(t) => type_matches(t, v),
-                    Value::Array(ts) => ts
-                        .iter()
-                        .filter_map(Value::as_str)
-                        .any(|t| type_matches(t, v)),
-                    _ => false,
-                };
-                if !ok {
-                    errs.push(format!("{at}: {v} is not of type {kv}"));
-                }
-            }
-            "enum" => {
-                if !kv.as_array().is_some_and(|a| a.contains(v)) {
-                    errs.push(format!("{at}: {v} is not one of {kv}"));
-                }
-            }
-            "const" => {
-                if kv != v {
-                    errs.push(format!("{at}: {v} is not {kv}"));
-                }
-            }
-            "properties" => {
-                if let (Some(props), Some(obj)) = (kv.as_object(), v.as_object()) {
-                    for (name, sub) in props {
-                        if let Some(value) = obj.get(name) {
-                            validate(root, sub, value, &format!("{at}/{name}"), errs);
-                        }
-                    }
-                }
-            }
-            "required" => {
-                if let Some(obj) = v.as_object() {
-                    for name in kv
-                        .as_array()
-                        .into_iter()
-                        .flatten()
-                        .filter_map(Value::as_str)
-                    {
-                        if !obj.contains_key(name) {
-                            errs.push(format!("{at}: required property `{name}` is missing"));
-                        }
-                    }
-                }
-            }
-            "additionalProperties" => {
-                if let Some(obj) = v.as_object() {
-                    let props = s.get("properties").and_then(Value::as_object);
-                    for (name, value) in obj {
-                        if !props.is_some_and(|p| p.contains_key(name)) {
-                            if kv == &Value::Bool(false) {
-                                errs.push(format!("{at}: unknown property `{name}`"));
-                            } else {
-                                validate(root, kv, value, &format!("{at}/{name}"), errs);
-                            }
-                        }
-                    }
-                }
-            }
-            "items" => {
-                for (i, item) in v.as_array().into_iter().flatten().enumerate() {
-                    validate(root, kv, item, &format!("{at}/{i}"), errs);
-                }
-            }
-            "minItems" | "maxItems" | "minLength" | "maxLength" => {
-                let len = match (k.as_str(), v) {
-                    ("minItems" | "maxItems", Value::Array(a)) => Some(a.len()),
-                    ("minLength" | "maxLength", Value::String(s)) => Some(s.chars().count()),
-                    _ => None,
-                };
-                let bound = kv.as_u64().unwrap_or(0) as usize;
-                if let Some(len) = len {
-                    let ok = if k.starts_with("min") {
-                        len >= bound
-                    } else {
-                        len <= bound
-                    };
-                    if !ok {
-                        errs.push(format!("{at}: length {len} violates {k} {bound}"));
-                    }
-                }
-            }
-            "minimum" | "maximum" | "exclusiveMinimum" | "exclusiveMaximum" => {
-                if let (Some(x), Some(b)) = (v.as_f64(), kv.as_f64()) {
-                    let ok = match k.as_str() {
-                        "minimum" => x >= b,
-                        "maximum" => x <= b,
-                        "exclusiveMinimum" => x > b,
-                        _ => x < b,
-                    };
-                    if !ok {
-                        errs.push(format!("{at}: {x} violates {k} {b}"));
-                    }
-                }
-            }
-            "allOf" | "anyOf" | "oneOf" => {
-                let subs = kv.as_array().cloned().unwrap_or_default();
-                let results: Vec<Vec<String>> = subs
-                    .iter()
-                    .map(|sub| {
-                        let mut e = Vec::new();
-                        validate(root, sub, v, at, &mut e);
-                        e
-                    })
-                    .collect();
-                let valid = results.iter().filter(|e| e.is_empty()).count();
-                match k.as_str() {
-                    "allOf" => errs.extend(results.into_iter().flatten()),
-                    "anyOf" if valid == 0 => {
-                        errs.push(format!("{at}: matches none of anyOf: {results:?}"))
-                    }
-                    "oneOf" if valid != 1 => errs.push(format!(
-                        "{at}: matches {valid} of oneOf (exactly one needed): {results:?}"
-                    )),
-                    _ => {}
-                }
-            }
-            // Regular expressions are left to schemathesis (a real JSON Schema
-            // engine); `spec_is_internally_consistent` keeps them out of bodies.
-            "pattern" => {}
-            other if ANNOTATIONS.contains(&other) => {}
-            other => errs.push(format!("{at}: unsupported schema keyword `{other}`")),
+/// A JSON pointer as a URI fragment: the characters a fragment may not hold
+/// (`{`, `}` of path templates among them) percent-encoded (RFC 3986 §3.5).
+fn fragment(pointer: &str) -> String {
+    let mut out = String::new();
+    for b in pointer.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~!$&'()*+,;=:@/?".contains(&b) {
+            out.push(b as char);
+        } else {
+            out.push_str(&format!("%{b:02X}"));
         }
     }
+    out
 }
 
-fn errors(root: &Value, schema: &Value, v: &Value) -> Vec<String> {
-    let mut e = Vec::new();
-    validate(root, schema, v, "", &mut e);
-    e
+impl Spec {
+    /// The value at a JSON pointer of the spec (`Null` when absent).
+    fn at(&self, pointer: &str) -> &Value {
+        self.doc.pointer(pointer).unwrap_or(&Value::Null)
+    }
+
+    /// Follows `$ref`-only objects (a response, parameter, header) from
+    /// `pointer` to the pointer of their target.
+    fn deref(&self, pointer: &str) -> String {
+        let mut p = pointer.to_owned();
+        for _ in 0..16 {
+            match self.at(&p).get("$ref").and_then(Value::as_str) {
+                Some(r) if r.starts_with('#') => p = r[1..].to_owned(),
+                _ => break,
+            }
+        }
+        p
+    }
+
+    /// A validator for `schema`, its references resolved in the registry;
+    /// an error when it does not compile (an unresolvable `$ref`, a bad
+    /// `pattern`).
+    fn compile(&self, schema: &Value) -> Result<Validator, String> {
+        jsonschema::draft202012::options()
+            .with_registry(&self.registry)
+            .should_validate_formats(true)
+            .build(schema)
+            .map_err(|e| format!("schema {schema}: {e}"))
+    }
+
+    /// [`compile`](Self::compile) the schema at `pointer` of the spec.
+    fn compile_at(&self, pointer: &str) -> Result<Validator, String> {
+        self.compile(&json!({ "$ref": format!("{SPEC_URI}#{}", fragment(pointer)) }))
+    }
+
+    fn validator_for(&self, schema: &Value) -> Validator {
+        self.compile(schema).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn validator(&self, pointer: &str) -> Validator {
+        self.compile_at(pointer).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Why `v` is not valid against the schema at `pointer` (empty: valid).
+    fn errors(&self, pointer: &str, v: &Value) -> Vec<String> {
+        self.validator(pointer)
+            .iter_errors(v)
+            .map(|e| format!("at `{}`: {e}", e.instance_path()))
+            .collect()
+    }
 }
 
-fn schema_ref(name: &str) -> Value {
-    json!({ "$ref": format!("#/components/schemas/{name}") })
+/// JSON pointers of every schema of the spec: the `components.schemas`
+/// entries and every `schema` of a parameter, header or media type.
+fn schema_pointers(doc: &Value) -> Vec<String> {
+    fn walk(v: &Value, at: &str, out: &mut Vec<String>) {
+        let Some(m) = v.as_object() else {
+            if let Some(a) = v.as_array() {
+                for (i, x) in a.iter().enumerate() {
+                    walk(x, &format!("{at}/{i}"), out);
+                }
+            }
+            return;
+        };
+        for (k, x) in m {
+            let here = format!("{at}/{}", token(k));
+            match k.as_str() {
+                "schema" => out.push(here),
+                // Example payloads and the schemas below are not walked.
+                "examples" | "example" | "schemas" => {}
+                _ => walk(x, &here, out),
+            }
+        }
+    }
+    let mut out: Vec<String> = doc["components"]["schemas"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(name, _)| format!("/components/schemas/{}", token(name)))
+        .collect();
+    walk(doc, "", &mut out);
+    out
 }
 
 #[test]
 fn validator_rejects_what_the_contract_rejects() {
     let spec = spec();
-    let handle = schema_ref("Handle");
+    let handle = "/components/schemas/Handle";
     let ok = json!({"vertices": [1], "translation": [0, 0, 1]});
-    assert!(
-        errors(&spec, &handle, &ok).is_empty(),
-        "{:?}",
-        errors(&spec, &handle, &ok)
-    );
+    assert_eq!(spec.errors(handle, &ok), Vec::<String>::new());
     for bad in [
         json!({"vertices": [1], "sphere": {"center": [0, 0, 0], "radius": 1}, "translation": [0, 0, 0]}),
         json!({"vertices": [1]}),
@@ -520,37 +225,71 @@ fn validator_rejects_what_the_contract_rejects() {
         json!({"vertices": [1], "translation": [0, 0]}),
     ] {
         assert!(
-            !errors(&spec, &handle, &bad).is_empty(),
+            !spec.errors(handle, &bad).is_empty(),
             "{bad} should be invalid"
         );
     }
-    let create = schema_ref("SessionCreate");
+    let create = "/components/schemas/SessionCreate";
     for bad in [
         json!({}),
         json!({"template": "bar", "method": "nope"}),
         json!({"template": 1}),
     ] {
         assert!(
-            !errors(&spec, &create, &bad).is_empty(),
+            !spec.errors(create, &bad).is_empty(),
             "{bad} should be invalid"
         );
     }
-    let update = schema_ref("HandlesUpdate");
-    assert!(errors(&spec, &update, &json!({"handles": [], "weight": null})).is_empty());
-    assert!(!errors(&spec, &update, &json!({"handles": [], "weight": 0})).is_empty());
-    assert!(!errors(&spec, &update, &json!({"handles": [], "weight": "1"})).is_empty());
+    let update = "/components/schemas/HandlesUpdate";
+    assert!(spec
+        .errors(update, &json!({"handles": [], "weight": null}))
+        .is_empty());
+    assert!(!spec
+        .errors(update, &json!({"handles": [], "weight": 0}))
+        .is_empty());
+    assert!(!spec
+        .errors(update, &json!({"handles": [], "weight": "1"}))
+        .is_empty());
+    // The strict dialect refuses a misspelt keyword, at any depth.
+    let strict = spec.validator_for(&json!({ "$ref": STRICT_URI }));
+    assert!(strict.is_valid(&json!({"type": "object", "properties": {"a": {"minimum": 0}}})));
+    assert!(!strict.is_valid(&json!({"type": "object", "requierd": ["a"]})));
+    assert!(!strict.is_valid(&json!({"properties": {"a": {"minimun": 0}}})));
+    assert!(!strict.is_valid(&json!({"items": {"type": "nope"}})));
+    // `pattern` and `format` are checked.
+    let if_match = "/components/parameters/IfMatch/schema";
+    assert!(spec.errors(if_match, &json!("\"3\"")).is_empty());
+    assert!(!spec.errors(if_match, &json!("3")).is_empty());
+    let dt = spec.validator_for(&json!({"type": "string", "format": "date-time"}));
+    assert!(dt.is_valid(&json!("2026-01-02T03:04:05Z")));
+    assert!(!dt.is_valid(&json!("yesterday")));
 }
 
 // ---------------------------------------------------------------------------
 // Static checks.
 
-/// (METHOD, path, operation) for every operation in the spec.
-fn operations(spec: &Value) -> Vec<(String, String, Value)> {
+/// One operation of the spec.
+struct Op {
+    /// Upper case, e.g. `PUT`.
+    method: String,
+    path: String,
+    /// JSON pointer of the operation object.
+    pointer: String,
+    op: Value,
+}
+
+/// Every operation in the spec.
+fn operations(spec: &Spec) -> Vec<Op> {
     let mut ops = Vec::new();
-    for (path, item) in spec["paths"].as_object().expect("paths is a mapping") {
+    for (path, item) in spec.doc["paths"].as_object().expect("paths is a mapping") {
         for (method, op) in item.as_object().expect("a path item is a mapping") {
             if HTTP_METHODS.contains(&method.as_str()) {
-                ops.push((method.to_uppercase(), path.clone(), op.clone()));
+                ops.push(Op {
+                    method: method.to_uppercase(),
+                    path: path.clone(),
+                    pointer: format!("/paths/{}/{method}", token(path)),
+                    op: op.clone(),
+                });
             }
         }
     }
@@ -560,9 +299,12 @@ fn operations(spec: &Value) -> Vec<(String, String, Value)> {
 #[test]
 fn spec_version_is_the_crate_version() {
     let spec = spec();
-    assert_eq!(spec["openapi"], "3.1.0");
-    assert_eq!(spec["info"]["version"], env!("CARGO_PKG_VERSION"));
-    assert_eq!(spec["info"]["license"]["name"], env!("CARGO_PKG_LICENSE"));
+    assert_eq!(spec.doc["openapi"], "3.1.0");
+    assert_eq!(spec.doc["info"]["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(
+        spec.doc["info"]["license"]["name"],
+        env!("CARGO_PKG_LICENSE")
+    );
 }
 
 #[test]
@@ -570,7 +312,7 @@ fn spec_routes_are_the_known_routes() {
     let spec = spec();
     let mut in_spec: Vec<(String, String)> = operations(&spec)
         .into_iter()
-        .map(|(m, p, _)| (m, p))
+        .map(|o| (o.method, o.path))
         .collect();
     let mut known: Vec<(String, String)> = KNOWN_ROUTES
         .iter()
@@ -600,24 +342,26 @@ fn spec_is_internally_consistent() {
         }
     }
     let mut all = Vec::new();
-    refs(&spec, &mut all);
+    refs(&spec.doc, &mut all);
     for r in &all {
-        if let Err(e) = resolve(&spec, r) {
-            problems.push(e);
+        match r.strip_prefix('#') {
+            Some(p) if spec.doc.pointer(p).is_some() => {}
+            Some(_) => problems.push(format!("$ref {r} does not resolve")),
+            None => problems.push(format!("$ref {r} is not local to the spec")),
         }
     }
-    for (method, path, op) in operations(&spec) {
-        let here = format!("{method} {path}");
-        match op["operationId"].as_str() {
+    for o in operations(&spec) {
+        let here = format!("{} {}", o.method, o.path);
+        match o.op["operationId"].as_str() {
             Some(id) => ids.push(id.to_owned()),
             None => problems.push(format!("{here}: no operationId")),
         }
-        let responses = op["responses"].as_object().cloned().unwrap_or_default();
+        let responses = o.op["responses"].as_object().cloned().unwrap_or_default();
         if responses.is_empty() {
             problems.push(format!("{here}: no responses"));
         }
-        for (status, resp) in responses {
-            let resp = deref(&spec, &resp);
+        for (status, _) in responses {
+            let resp = spec.at(&spec.deref(&format!("{}/responses/{status}", o.pointer)));
             if resp["description"]
                 .as_str()
                 .is_none_or(|d| d.trim().is_empty())
@@ -625,9 +369,7 @@ fn spec_is_internally_consistent() {
                 problems.push(format!("{here} {status}: no description"));
             }
             if status.parse::<u16>().is_err() {
-                problems.push(format!(
-                    "{here}: status `{status}` is not a quoted status code"
-                ));
+                problems.push(format!("{here}: `{status}` is not a status code"));
             }
             let code: u16 = status.parse().unwrap_or(0);
             for (media, _) in resp["content"].as_object().into_iter().flatten() {
@@ -639,17 +381,20 @@ fn spec_is_internally_consistent() {
             }
         }
         // Every `{param}` in the path is declared as a path parameter.
-        let item = &spec["paths"][&path];
-        let declared: Vec<String> = item["parameters"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .chain(op["parameters"].as_array().into_iter().flatten())
-            .map(|p| deref(&spec, p))
-            .filter(|p| p["in"] == "path")
-            .filter_map(|p| p["name"].as_str().map(str::to_owned))
-            .collect();
-        for seg in path.split('/').filter(|s| s.starts_with('{')) {
+        let item = format!("/paths/{}", token(&o.path));
+        let mut declared = Vec::new();
+        for base in [
+            format!("{item}/parameters"),
+            format!("{}/parameters", o.pointer),
+        ] {
+            for i in 0..spec.at(&base).as_array().map_or(0, Vec::len) {
+                let p = spec.at(&spec.deref(&format!("{base}/{i}")));
+                if p["in"] == "path" {
+                    declared.extend(p["name"].as_str().map(str::to_owned));
+                }
+            }
+        }
+        for seg in o.path.split('/').filter(|s| s.starts_with('{')) {
             let name = seg.trim_matches(['{', '}']);
             if !declared.iter().any(|d| d == name) {
                 problems.push(format!("{here}: path parameter `{name}` is not declared"));
@@ -662,45 +407,56 @@ fn spec_is_internally_consistent() {
     if sorted.len() != ids.len() {
         problems.push(format!("operationIds are not unique: {ids:?}"));
     }
-    // Every schema uses only keywords the validator knows (so the example checks mean something).
-    for (name, schema) in spec["components"]["schemas"]
-        .as_object()
-        .expect("components.schemas")
-    {
-        let mut e = Vec::new();
-        validate(&spec, schema, &json!(null), name, &mut e);
-        problems.extend(
-            e.into_iter()
-                .filter(|e| e.contains("unsupported schema keyword")),
-        );
-        if schema.to_string().contains("\"pattern\"") {
-            problems.push(format!(
-                "schema {name}: `pattern` in a body schema is not checked by this test"
-            ));
+    // Every schema is a strict 2020-12 schema and compiles (its `$ref`s
+    // resolve, its patterns are regular expressions).
+    let strict = spec.validator_for(&json!({ "$ref": STRICT_URI }));
+    let pointers = schema_pointers(&spec.doc);
+    assert!(
+        pointers.len() >= 40,
+        "only {} schemas found",
+        pointers.len()
+    );
+    for p in &pointers {
+        for e in strict.iter_errors(spec.at(p)) {
+            problems.push(format!("schema {p}: at `{}`: {e}", e.instance_path()));
+        }
+        if let Err(e) = spec.compile_at(p) {
+            problems.push(format!("{p}: {e}"));
         }
     }
     assert!(problems.is_empty(), "{problems:#?}");
 }
 
-/// (operationId, media type, example name, example value, schema) for every request-body example.
-fn request_examples(spec: &Value) -> Vec<(String, String, String, Value, Value)> {
+/// A request-body example: (operationId, media type, example name, value,
+/// JSON pointer of the body schema).
+struct RequestExample {
+    op_id: String,
+    media: String,
+    name: String,
+    value: Value,
+    schema: String,
+}
+
+/// Every request-body example of the spec.
+fn request_examples(spec: &Spec) -> Vec<RequestExample> {
     let mut out = Vec::new();
-    for (_, _, op) in operations(spec) {
-        let id = op["operationId"].as_str().unwrap_or_default().to_owned();
-        for (media, content) in op["requestBody"]["content"]
+    for o in operations(spec) {
+        let id = o.op["operationId"].as_str().unwrap_or_default().to_owned();
+        for (media, content) in o.op["requestBody"]["content"]
             .as_object()
             .into_iter()
             .flatten()
         {
-            for (name, ex) in content["examples"].as_object().into_iter().flatten() {
-                let ex = deref(spec, ex);
-                out.push((
-                    id.clone(),
-                    media.clone(),
-                    name.clone(),
-                    ex["value"].clone(),
-                    content["schema"].clone(),
-                ));
+            let at = format!("{}/requestBody/content/{}", o.pointer, token(media));
+            for (name, _) in content["examples"].as_object().into_iter().flatten() {
+                let ex = spec.at(&spec.deref(&format!("{at}/examples/{}", token(name))));
+                out.push(RequestExample {
+                    op_id: id.clone(),
+                    media: media.clone(),
+                    name: name.clone(),
+                    value: ex["value"].clone(),
+                    schema: format!("{at}/schema"),
+                });
             }
         }
     }
@@ -716,59 +472,62 @@ fn examples_validate_against_their_schemas() {
         "the spec should carry examples for every JSON body"
     );
     let mut problems = Vec::new();
-    for (op, media, name, value, schema) in &examples {
-        for e in errors(&spec, schema, value) {
-            problems.push(format!("{op} {media} example `{name}`: {e}"));
+    for x in &examples {
+        for e in spec.errors(&x.schema, &x.value) {
+            problems.push(format!("{} {} example `{}`: {e}", x.op_id, x.media, x.name));
         }
     }
     // Every JSON request body has at least one example.
-    for (method, path, op) in operations(&spec) {
-        if let Some(c) = op["requestBody"]["content"].get("application/json") {
+    for o in operations(&spec) {
+        if let Some(c) = o.op["requestBody"]["content"].get("application/json") {
             if c["examples"].as_object().is_none_or(|m| m.is_empty()) {
                 problems.push(format!(
-                    "{method} {path}: JSON request body without examples"
+                    "{} {}: JSON request body without examples",
+                    o.method, o.path
                 ));
             }
         }
     }
     // Parameter examples too.
-    for (name, p) in spec["components"]["parameters"]
+    let mut parameter_examples = 0;
+    for (name, p) in spec.doc["components"]["parameters"]
         .as_object()
         .into_iter()
         .flatten()
     {
+        let schema = format!("/components/parameters/{}/schema", token(name));
         for (ex_name, ex) in p["examples"].as_object().into_iter().flatten() {
-            for e in errors(&spec, &p["schema"], &ex["value"]) {
+            parameter_examples += 1;
+            for e in spec.errors(&schema, &ex["value"]) {
                 problems.push(format!("parameter {name} example `{ex_name}`: {e}"));
             }
         }
     }
+    assert!(
+        parameter_examples >= 3,
+        "{parameter_examples} parameter examples"
+    );
     assert!(problems.is_empty(), "{problems:#?}");
 }
 
 // ---------------------------------------------------------------------------
 // The live server.
 
+/// The `deformd` binary on 127.0.0.1:0 with a temporary data dir, and a
+/// client for it.
 struct Server {
     child: Child,
     base: String,
-    data_dir: PathBuf,
+    client: reqwest::Client,
+    _data_dir: TempDir,
 }
 
 impl Server {
-    fn start() -> Server {
-        let data_dir = std::env::temp_dir().join(format!(
-            "deformd-openapi-{}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos())
-                .unwrap_or(0)
-        ));
-        std::fs::create_dir_all(&data_dir).expect("temp data dir");
+    async fn start() -> Server {
+        let data_dir = TempDir::new("openapi");
         let mut child = Command::new(env!("CARGO_BIN_EXE_deformd"))
             .env("DEFORMD_BIND", "127.0.0.1:0")
-            .env("DEFORMD_DATA_DIR", &data_dir)
+            .env("DEFORMD_DATA_DIR", data_dir.path())
             .env("DEFORMD_LOG", "warn")
             .env_remove("DEFORMD_AUTH_TOKENS")
             .stdin(Stdio::null())
@@ -786,7 +545,10 @@ impl Server {
                 }
             }
         });
-        let base = match rx.recv_timeout(Duration::from_secs(60)) {
+        let addr = tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(60)))
+            .await
+            .expect("stdout reader");
+        let base = match addr {
             Ok(addr) => addr.trim_end_matches('/').to_owned(),
             Err(_) => {
                 let _ = child.kill();
@@ -799,28 +561,34 @@ impl Server {
         let mut server = Server {
             child,
             base,
-            data_dir,
+            client: reqwest::Client::new(),
+            _data_dir: data_dir,
         };
-        server.wait_ready();
+        server.wait_ready().await;
         server
     }
 
     /// Polls `GET /ready` until 200: the server binds first and loads its
     /// templates and sessions after (503 `starting` until then).
-    fn wait_ready(&mut self) {
-        let addr = self.base.trim_start_matches("http://").to_owned();
+    async fn wait_ready(&mut self) {
         let deadline = Instant::now() + Duration::from_secs(60);
         let mut last = String::new();
         while Instant::now() < deadline {
             if let Ok(Some(status)) = self.child.try_wait() {
                 panic!("deformd exited ({status}) before answering GET /ready with 200");
             }
-            match raw_get(&addr, "/ready") {
-                Ok(status_line) if status_line.contains(" 200 ") => return,
-                Ok(status_line) => last = status_line,
+            let r = self
+                .client
+                .get(self.url("/ready"))
+                .timeout(Duration::from_secs(5))
+                .send()
+                .await;
+            match r {
+                Ok(r) if r.status() == 200 => return,
+                Ok(r) => last = r.status().to_string(),
                 Err(e) => last = e.to_string(),
             }
-            std::thread::sleep(Duration::from_millis(50));
+            tokio::time::sleep(Duration::from_millis(50)).await;
         }
         panic!(
             "deformd at {} never answered GET /ready with 200 (last: {last})",
@@ -831,29 +599,47 @@ impl Server {
     fn url(&self, path: &str) -> String {
         format!("{}{}", self.base, path)
     }
+
+    /// One request to `path`; the whole answer.
+    async fn send(
+        &self,
+        method: &str,
+        path: &str,
+        headers: &[(&str, &str)],
+        body: Option<Vec<u8>>,
+    ) -> Answer {
+        let url = self.url(path);
+        let method = reqwest::Method::from_bytes(method.as_bytes()).expect("method");
+        let mut req = self.client.request(method, &url);
+        for (k, v) in headers {
+            req = req.header(*k, *v);
+        }
+        if let Some(b) = body {
+            req = req.body(b);
+        }
+        let resp = req.send().await.unwrap_or_else(|e| panic!("{url}: {e}"));
+        let status = resp.status().as_u16();
+        let headers = resp.headers().clone();
+        let content_type = headers
+            .get("content-type")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("")
+            .to_owned();
+        let body = resp.bytes().await.map(|b| b.to_vec()).unwrap_or_default();
+        Answer {
+            status,
+            content_type,
+            headers,
+            body,
+        }
+    }
 }
 
 impl Drop for Server {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
-        let _ = std::fs::remove_dir_all(&self.data_dir);
     }
-}
-
-/// The status line of a plain HTTP/1.1 GET (no client runtime needed).
-fn raw_get(addr: &str, path: &str) -> std::io::Result<String> {
-    use std::io::{Read, Write};
-    let mut stream = std::net::TcpStream::connect(addr)?;
-    stream.set_read_timeout(Some(Duration::from_secs(5)))?;
-    write!(
-        stream,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
-    )?;
-    let mut buf = Vec::new();
-    stream.read_to_end(&mut buf)?;
-    let text = String::from_utf8_lossy(&buf);
-    Ok(text.lines().next().unwrap_or("").to_owned())
 }
 
 struct Answer {
@@ -875,38 +661,6 @@ impl Answer {
     }
 }
 
-async fn send(
-    client: &reqwest::Client,
-    method: &str,
-    url: &str,
-    headers: &[(&str, &str)],
-    body: Option<Vec<u8>>,
-) -> Answer {
-    let method = reqwest::Method::from_bytes(method.as_bytes()).expect("method");
-    let mut req = client.request(method, url);
-    for (k, v) in headers {
-        req = req.header(*k, *v);
-    }
-    if let Some(b) = body {
-        req = req.body(b);
-    }
-    let resp = req.send().await.unwrap_or_else(|e| panic!("{url}: {e}"));
-    let status = resp.status().as_u16();
-    let headers = resp.headers().clone();
-    let content_type = headers
-        .get("content-type")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_owned();
-    let body = resp.bytes().await.map(|b| b.to_vec()).unwrap_or_default();
-    Answer {
-        status,
-        content_type,
-        headers,
-        body,
-    }
-}
-
 fn media_type(content_type: &str) -> String {
     content_type
         .split(';')
@@ -919,16 +673,16 @@ fn media_type(content_type: &str) -> String {
 /// Checks an answer against the operation's documented responses: the status is
 /// documented, the media type is one of its content types, and a JSON body
 /// validates against its schema. Returns the problems found.
-fn conformance(spec: &Value, op: &Value, what: &str, a: &Answer) -> Vec<String> {
-    let Some(resp) = op["responses"].get(a.status.to_string()) else {
+fn conformance(spec: &Spec, op: &Op, what: &str, a: &Answer) -> Vec<String> {
+    if op.op["responses"].get(a.status.to_string()).is_none() {
         return vec![format!(
             "{what}: status {} is not documented: {}",
             a.status,
             a.text()
         )];
-    };
-    let resp = deref(spec, resp);
-    let Some(content) = resp["content"].as_object() else {
+    }
+    let resp = spec.deref(&format!("{}/responses/{}", op.pointer, a.status));
+    let Some(content) = spec.at(&resp)["content"].as_object() else {
         if !a.body.is_empty() {
             return vec![format!(
                 "{what}: {} should have no body, got {}",
@@ -939,22 +693,24 @@ fn conformance(spec: &Value, op: &Value, what: &str, a: &Answer) -> Vec<String> 
         return vec![];
     };
     let mt = media_type(&a.content_type);
-    let Some(c) = content.get(&mt) else {
+    if !content.contains_key(&mt) {
         return vec![format!(
             "{what}: {} answered `{}`, documented: {:?}",
             a.status,
             a.content_type,
             content.keys().collect::<Vec<_>>()
         )];
-    };
+    }
     if mt.ends_with("json") {
         let body: Value = match serde_json::from_slice(&a.body) {
             Ok(v) => v,
             Err(e) => return vec![format!("{what}: body is not JSON ({e}): {}", a.text())],
         };
-        return errors(spec, &c["schema"], &body)
+        let schema = format!("{resp}/content/{}/schema", token(&mt));
+        return spec
+            .errors(&schema, &body)
             .into_iter()
-            .map(|e| format!("{what}: {} body: {e}", a.status))
+            .map(|e| format!("{what}: {} body {e}", a.status))
             .collect();
     }
     if mt == "model/gltf-binary" && !a.body.starts_with(b"glTF") {
@@ -963,324 +719,308 @@ fn conformance(spec: &Value, op: &Value, what: &str, a: &Answer) -> Vec<String> 
     vec![]
 }
 
-fn op_by_id(spec: &Value, id: &str) -> Value {
+fn op_by_id(spec: &Spec, id: &str) -> Op {
     operations(spec)
         .into_iter()
-        .find(|(_, _, op)| op["operationId"] == id)
-        .map(|(_, _, op)| op)
+        .find(|o| o.op["operationId"] == id)
         .unwrap_or_else(|| panic!("no operation {id}"))
 }
 
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("tokio runtime")
-}
-
-#[test]
-fn every_spec_route_is_served_and_no_other_method_is() {
-    let spec = spec();
-    let server = Server::start();
-    runtime().block_on(async {
-        let client = reqwest::Client::new();
-        // The router's own answer for a path it does not serve.
-        let fallback = send(
-            &client,
-            "GET",
-            &server.url("/v1/no-such-route-from-openapi-test"),
-            &[],
-            None,
+/// `POST /v1/sessions` of a laplacian session on `bar`: (id, revision).
+async fn bar_session(server: &Server) -> (String, Value) {
+    let created = server
+        .send(
+            "POST",
+            "/v1/sessions",
+            &[
+                ("content-type", "application/json"),
+                ("accept", "application/json"),
+            ],
+            Some(br#"{"template": "bar", "method": "laplacian"}"#.to_vec()),
         )
         .await;
-        assert_eq!(fallback.status, 404, "unknown path: {}", fallback.text());
-        let fallback_type = fallback.json()["type"].clone();
-        let is_fallback = |a: &Answer| a.status == 404 && a.json()["type"] == fallback_type;
+    assert_eq!(
+        created.status,
+        201,
+        "create a session on bar: {}",
+        created.text()
+    );
+    let v = created.json();
+    let id = v["id"].as_str().expect("session id").to_owned();
+    (id, v["revision"].clone())
+}
 
-        let mut problems = Vec::new();
-        for (method, path, _) in operations(&spec) {
-            let url = server.url(&path.replace("{id}", "openapi-probe-unknown-id"));
-            let body = (method == "POST" || method == "PUT").then(|| b"{}".to_vec());
-            let a = send(
-                &client,
-                &method,
-                &url,
+#[tokio::test]
+async fn every_spec_route_is_served_and_no_other_method_is() {
+    let spec = spec();
+    let server = Server::start().await;
+    // The router's own answer for a path it does not serve.
+    let fallback = server
+        .send("GET", "/v1/no-such-route-from-openapi-test", &[], None)
+        .await;
+    assert_eq!(fallback.status, 404, "unknown path: {}", fallback.text());
+    let fallback_type = fallback.json()["type"].clone();
+    let is_fallback = |a: &Answer| a.status == 404 && a.json()["type"] == fallback_type;
+
+    let mut problems = Vec::new();
+    for o in operations(&spec) {
+        let path = o.path.replace("{id}", "openapi-probe-unknown-id");
+        let body = (o.method == "POST" || o.method == "PUT").then(|| b"{}".to_vec());
+        let a = server
+            .send(
+                &o.method,
+                &path,
                 &[("content-type", "application/json")],
                 body,
             )
             .await;
-            if a.status == 405 || is_fallback(&a) {
+        if a.status == 405 || is_fallback(&a) {
+            problems.push(format!(
+                "{} {} is in the spec but not served: {} {}",
+                o.method,
+                o.path,
+                a.status,
+                a.text()
+            ));
+        }
+    }
+    for (path, item) in spec.doc["paths"].as_object().into_iter().flatten() {
+        let probe = path.replace("{id}", "openapi-probe-unknown-id");
+        for method in ["get", "put", "post", "delete", "patch"] {
+            if item.get(method).is_some() {
+                continue;
+            }
+            let a = server.send(&method.to_uppercase(), &probe, &[], None).await;
+            if a.status != 405 && !is_fallback(&a) {
                 problems.push(format!(
-                    "{method} {path} is in the spec but not served: {} {}",
+                    "{} {path} is served ({}) but not in the spec: {}",
+                    method.to_uppercase(),
                     a.status,
                     a.text()
                 ));
             }
         }
-        for (path, item) in spec["paths"].as_object().into_iter().flatten() {
-            let url = server.url(&path.replace("{id}", "openapi-probe-unknown-id"));
-            for method in ["get", "put", "post", "delete", "patch"] {
-                if item.get(method).is_some() {
-                    continue;
-                }
-                let a = send(&client, &method.to_uppercase(), &url, &[], None).await;
-                if a.status != 405 && !is_fallback(&a) {
-                    problems.push(format!(
-                        "{} {path} is served ({}) but not in the spec: {}",
-                        method.to_uppercase(),
-                        a.status,
-                        a.text()
-                    ));
-                }
-            }
-        }
-        assert!(problems.is_empty(), "{problems:#?}");
-    });
+    }
+    assert!(problems.is_empty(), "{problems:#?}");
 }
 
-#[test]
-fn request_examples_are_accepted_by_the_server() {
+#[tokio::test]
+async fn request_examples_are_accepted_by_the_server() {
     let spec = spec();
-    let server = Server::start();
-    runtime().block_on(async {
-        let client = reqwest::Client::new();
-        let mut problems = Vec::new();
-        let json_ct = [
-            ("content-type", "application/json"),
+    let server = Server::start().await;
+    let mut problems = Vec::new();
+    // A session on `bar` that the handle and sketch examples are sent to.
+    let (session, _) = bar_session(&server).await;
+
+    for x in request_examples(&spec) {
+        let op = op_by_id(&spec, &x.op_id);
+        let what = format!("{} {} example `{}`", x.op_id, x.media, x.name);
+        let body = match &x.value {
+            Value::String(s) => s.clone().into_bytes(),
+            v => serde_json::to_vec(v).unwrap_or_default(),
+        };
+        let path = match x.op_id.as_str() {
+            "uploadTemplate" => format!("/v1/templates?name=example-{}", x.name),
+            "createSession" => "/v1/sessions".to_owned(),
+            "putHandles" => format!("/v1/sessions/{session}/handles"),
+            "alignSession" => format!("/v1/sessions/{session}/align"),
+            "addStrokes" => format!("/v1/sessions/{session}/strokes"),
+            other => panic!("no request is known for the examples of {other}"),
+        };
+        let headers = [
+            ("content-type", x.media.as_str()),
             ("accept", "application/json"),
         ];
-
-        // A session on `bar` that the handle and sketch examples are sent to.
-        let created = send(
-            &client,
-            "POST",
-            &server.url("/v1/sessions"),
-            &json_ct,
-            Some(br#"{"template": "bar", "method": "laplacian"}"#.to_vec()),
-        )
-        .await;
-        assert_eq!(
-            created.status,
-            201,
-            "create a session on bar: {}",
-            created.text()
-        );
-        let session = created.json()["id"]
-            .as_str()
-            .expect("session id")
-            .to_owned();
-
-        for (op_id, media, name, value, _) in request_examples(&spec) {
-            let op = op_by_id(&spec, &op_id);
-            let what = format!("{op_id} {media} example `{name}`");
-            let body = match &value {
-                Value::String(s) => s.clone().into_bytes(),
-                v => serde_json::to_vec(v).unwrap_or_default(),
-            };
-            let url = match op_id.as_str() {
-                "uploadTemplate" => server.url(&format!("/v1/templates?name=example-{name}")),
-                "createSession" => server.url("/v1/sessions"),
-                "putHandles" => server.url(&format!("/v1/sessions/{session}/handles")),
-                "alignSession" => server.url(&format!("/v1/sessions/{session}/align")),
-                "addStrokes" => server.url(&format!("/v1/sessions/{session}/strokes")),
-                other => panic!("no request is known for the examples of {other}"),
-            };
-            let method = operations(&spec)
-                .into_iter()
-                .find(|(_, _, o)| o["operationId"] == op_id.as_str())
-                .map(|(m, _, _)| m)
-                .unwrap_or_default();
-            let headers = [
-                ("content-type", media.as_str()),
-                ("accept", "application/json"),
-            ];
-            let a = send(&client, &method, &url, &headers, Some(body)).await;
-            let not_implemented = a.status == 501 && op["responses"].get("501").is_some();
-            if !(200..300).contains(&a.status) && !not_implemented {
-                problems.push(format!("{what}: answered {} {}", a.status, a.text()));
-                continue;
+        let a = server.send(&op.method, &path, &headers, Some(body)).await;
+        let not_implemented = a.status == 501 && op.op["responses"].get("501").is_some();
+        if !(200..300).contains(&a.status) && !not_implemented {
+            problems.push(format!("{what}: answered {} {}", a.status, a.text()));
+            continue;
+        }
+        problems.extend(conformance(&spec, &op, &what, &a));
+        // Clean up what the example created, checking that works too.
+        let created_path = match x.op_id.as_str() {
+            "uploadTemplate" => Some("/v1/templates/"),
+            "createSession" => Some("/v1/sessions/"),
+            _ => None,
+        };
+        if let (Some(prefix), Some(id)) = (created_path, a.json()["id"].as_str()) {
+            if a.headers.get("location").is_none() {
+                problems.push(format!("{what}: 201 without Location"));
             }
-            problems.extend(conformance(&spec, &op, &what, &a));
-            // Clean up what the example created, checking that works too.
-            let created_path = match op_id.as_str() {
-                "uploadTemplate" => Some("/v1/templates/"),
-                "createSession" => Some("/v1/sessions/"),
-                _ => None,
-            };
-            if let (Some(prefix), Some(id)) = (created_path, a.json()["id"].as_str()) {
-                if a.headers.get("location").is_none() {
-                    problems.push(format!("{what}: 201 without Location"));
-                }
-                let d = send(
-                    &client,
-                    "DELETE",
-                    &server.url(&format!("{prefix}{id}")),
-                    &[],
-                    None,
-                )
+            let d = server
+                .send("DELETE", &format!("{prefix}{id}"), &[], None)
                 .await;
-                if d.status != 204 {
-                    problems.push(format!(
-                        "{what}: DELETE {prefix}{id} answered {} {}",
-                        d.status,
-                        d.text()
-                    ));
-                }
+            if d.status != 204 {
+                problems.push(format!(
+                    "{what}: DELETE {prefix}{id} answered {} {}",
+                    d.status,
+                    d.text()
+                ));
             }
-            if op_id == "putHandles" {
-                for h in ["etag", "server-timing"] {
-                    if a.headers.get(h).is_none() {
-                        problems.push(format!("{what}: no {h} header"));
-                    }
+        }
+        if x.op_id == "putHandles" {
+            for h in ["etag", "server-timing"] {
+                if a.headers.get(h).is_none() {
+                    problems.push(format!("{what}: no {h} header"));
                 }
             }
         }
-        assert!(problems.is_empty(), "{problems:#?}");
-    });
+    }
+    assert!(problems.is_empty(), "{problems:#?}");
 }
 
 /// Where the spec says `additionalProperties: false`, the server rejects an unknown field.
-#[test]
-fn unknown_fields_are_rejected_where_the_spec_forbids_them() {
+#[tokio::test]
+async fn unknown_fields_are_rejected_where_the_spec_forbids_them() {
     let spec = spec();
-    let server = Server::start();
-    runtime().block_on(async {
-        let client = reqwest::Client::new();
-        let json_ct = [
-            ("content-type", "application/json"),
-            ("accept", "application/json"),
-        ];
-        let created = send(
-            &client,
-            "POST",
-            &server.url("/v1/sessions"),
-            &json_ct,
-            Some(br#"{"template": "bar", "method": "laplacian"}"#.to_vec()),
-        )
-        .await;
-        assert_eq!(
-            created.status,
-            201,
-            "create a session on bar: {}",
-            created.text()
-        );
-        let session = created.json()["id"]
-            .as_str()
-            .expect("session id")
-            .to_owned();
-        let revision = created.json()["revision"].clone();
+    let server = Server::start().await;
+    let json_ct = [
+        ("content-type", "application/json"),
+        ("accept", "application/json"),
+    ];
+    let (session, revision) = bar_session(&server).await;
 
-        let mut problems = Vec::new();
-        for (op_id, media, name, value, schema) in request_examples(&spec) {
-            if media != "application/json" || op_id == "alignSession" || op_id == "addStrokes" {
-                continue;
-            }
-            let target = deref(&spec, &schema);
-            assert_eq!(
-                target["additionalProperties"], false,
-                "{op_id}: the body schema forbids unknown fields"
-            );
-            let mut value = value.clone();
-            value["unexpected_field"] = json!(1);
-            let (method, url) = match op_id.as_str() {
-                "createSession" => ("POST", server.url("/v1/sessions")),
-                "putHandles" => (
-                    "PUT",
-                    server.url(&format!("/v1/sessions/{session}/handles")),
-                ),
-                other => panic!("no request is known for {other}"),
-            };
-            let a = send(
-                &client,
-                method,
-                &url,
-                &json_ct,
-                serde_json::to_vec(&value).ok(),
-            )
-            .await;
-            let what = format!("{op_id} example `{name}` + unexpected_field");
-            if a.status != 422 && a.status != 400 {
-                problems.push(format!(
-                    "{what}: answered {} (400/422 expected) {}",
-                    a.status,
-                    a.text()
-                ));
-            }
-            problems.extend(conformance(&spec, &op_by_id(&spec, &op_id), &what, &a));
+    let mut problems = Vec::new();
+    for x in request_examples(&spec) {
+        if x.media != "application/json" || x.op_id == "alignSession" || x.op_id == "addStrokes" {
+            continue;
         }
-        // Nothing changed in the session.
-        let now = send(
-            &client,
-            "GET",
-            &server.url(&format!("/v1/sessions/{session}")),
-            &json_ct,
-            None,
-        )
-        .await;
+        let target = spec.at(&spec.deref(&x.schema));
         assert_eq!(
-            now.json()["revision"],
-            revision,
-            "rejected requests must not change the session"
+            target["additionalProperties"], false,
+            "{}: the body schema forbids unknown fields",
+            x.op_id
         );
-        assert!(problems.is_empty(), "{problems:#?}");
-    });
+        let mut value = x.value.clone();
+        value["unexpected_field"] = json!(1);
+        let (method, path) = match x.op_id.as_str() {
+            "createSession" => ("POST", "/v1/sessions".to_owned()),
+            "putHandles" => ("PUT", format!("/v1/sessions/{session}/handles")),
+            other => panic!("no request is known for {other}"),
+        };
+        let a = server
+            .send(method, &path, &json_ct, serde_json::to_vec(&value).ok())
+            .await;
+        let what = format!("{} example `{}` + unexpected_field", x.op_id, x.name);
+        if a.status != 422 && a.status != 400 {
+            problems.push(format!(
+                "{what}: answered {} (400/422 expected) {}",
+                a.status,
+                a.text()
+            ));
+        }
+        problems.extend(conformance(&spec, &op_by_id(&spec, &x.op_id), &what, &a));
+    }
+    // Nothing changed in the session.
+    let now = server
+        .send("GET", &format!("/v1/sessions/{session}"), &json_ct, None)
+        .await;
+    assert_eq!(
+        now.json()["revision"],
+        revision,
+        "rejected requests must not change the session"
+    );
+    assert!(problems.is_empty(), "{problems:#?}");
 }
 
 /// The read-only answers validate against their documented schemas, in every
 /// negotiated format.
-#[test]
-fn answers_conform_to_the_spec() {
+#[tokio::test]
+async fn answers_conform_to_the_spec() {
     let spec = spec();
-    let server = Server::start();
-    runtime().block_on(async {
-        let client = reqwest::Client::new();
-        let mut problems = Vec::new();
-        let created = send(
-            &client,
+    let server = Server::start().await;
+    let mut problems = Vec::new();
+    let created = server
+        .send(
             "POST",
-            &server.url("/v1/sessions"),
+            "/v1/sessions",
             &[("content-type", "application/json")],
             Some(br#"{"template": "bar", "method": "arap", "iterations": 3, "anchors": {"vertices": [0]}}"#.to_vec()),
         )
         .await;
-        problems.extend(conformance(&spec, &op_by_id(&spec, "createSession"), "createSession", &created));
-        let session = created.json()["id"].as_str().unwrap_or("missing").to_owned();
-        let session_path = format!("/v1/sessions/{session}");
-        let mesh_path = format!("/v1/sessions/{session}/mesh");
-        // (operationId, path, request headers)
-        type Case<'a> = (&'a str, String, Vec<(&'a str, &'a str)>);
-        let cases: Vec<Case> = vec![
-            ("getHealth", "/health".into(), vec![]),
-            ("getReady", "/ready".into(), vec![]),
-            ("getMetrics", "/metrics".into(), vec![]),
-            ("listTemplates", "/v1/templates".into(), vec![]),
-            ("getTemplate", "/v1/templates/bar".into(), vec![]),
-            ("getTemplate", "/v1/templates/bar".into(), vec![("accept", "application/json")]),
-            ("getTemplate", "/v1/templates/bar?format=gltf".into(), vec![]),
-            ("getTemplate", "/v1/templates/no-such-template".into(), vec![]),
-            ("getTemplate", "/v1/templates/bar".into(), vec![("accept", "image/png")]),
-            ("getSession", session_path.clone(), vec![]),
-            ("getSession", "/v1/sessions/no-such-session".into(), vec![]),
-            ("getSessionMesh", mesh_path.clone(), vec![]),
-            ("getSessionMesh", mesh_path.clone(), vec![("accept", "model/gltf+json")]),
-            ("getSessionMesh", format!("{mesh_path}?format=json"), vec![]),
-            ("getSessionMesh", mesh_path.clone(), vec![("accept", "text/csv")]),
-        ];
-        for (op_id, path, headers) in cases {
-            let a = send(&client, "GET", &server.url(&path), &headers, None).await;
-            let what = format!("{op_id} GET {path} {headers:?}");
-            problems.extend(conformance(&spec, &op_by_id(&spec, op_id), &what, &a));
-            if op_id == "getSessionMesh" && a.status == 200 && a.headers.get("etag").is_none() {
-                problems.push(format!("{what}: no ETag"));
-            }
+    problems.extend(conformance(
+        &spec,
+        &op_by_id(&spec, "createSession"),
+        "createSession",
+        &created,
+    ));
+    let session = created.json()["id"]
+        .as_str()
+        .unwrap_or("missing")
+        .to_owned();
+    let session_path = format!("/v1/sessions/{session}");
+    let mesh_path = format!("/v1/sessions/{session}/mesh");
+    // (operationId, path, request headers)
+    type Case<'a> = (&'a str, String, Vec<(&'a str, &'a str)>);
+    let cases: Vec<Case> = vec![
+        ("getHealth", "/health".into(), vec![]),
+        ("getReady", "/ready".into(), vec![]),
+        ("getMetrics", "/metrics".into(), vec![]),
+        ("listTemplates", "/v1/templates".into(), vec![]),
+        ("getTemplate", "/v1/templates/bar".into(), vec![]),
+        (
+            "getTemplate",
+            "/v1/templates/bar".into(),
+            vec![("accept", "application/json")],
+        ),
+        (
+            "getTemplate",
+            "/v1/templates/bar?format=gltf".into(),
+            vec![],
+        ),
+        (
+            "getTemplate",
+            "/v1/templates/no-such-template".into(),
+            vec![],
+        ),
+        (
+            "getTemplate",
+            "/v1/templates/bar".into(),
+            vec![("accept", "image/png")],
+        ),
+        ("getSession", session_path.clone(), vec![]),
+        ("getSession", "/v1/sessions/no-such-session".into(), vec![]),
+        ("getSessionMesh", mesh_path.clone(), vec![]),
+        (
+            "getSessionMesh",
+            mesh_path.clone(),
+            vec![("accept", "model/gltf+json")],
+        ),
+        ("getSessionMesh", format!("{mesh_path}?format=json"), vec![]),
+        (
+            "getSessionMesh",
+            mesh_path.clone(),
+            vec![("accept", "text/csv")],
+        ),
+    ];
+    for (op_id, path, headers) in cases {
+        let a = server.send("GET", &path, &headers, None).await;
+        let what = format!("{op_id} GET {path} {headers:?}");
+        problems.extend(conformance(&spec, &op_by_id(&spec, op_id), &what, &a));
+        if op_id == "getSessionMesh" && a.status == 200 && a.headers.get("etag").is_none() {
+            problems.push(format!("{what}: no ETag"));
         }
-        let d = send(&client, "DELETE", &server.url("/v1/templates/bar"), &[], None).await;
-        problems.extend(conformance(&spec, &op_by_id(&spec, "deleteTemplate"), "DELETE builtin", &d));
-        if d.status != 403 {
-            problems.push(format!("DELETE /v1/templates/bar answered {} (403 expected)", d.status));
-        }
-        let d = send(&client, "DELETE", &server.url(&session_path), &[], None).await;
-        problems.extend(conformance(&spec, &op_by_id(&spec, "deleteSession"), "deleteSession", &d));
-        assert!(problems.is_empty(), "{problems:#?}");
-    });
+    }
+    let d = server.send("DELETE", "/v1/templates/bar", &[], None).await;
+    problems.extend(conformance(
+        &spec,
+        &op_by_id(&spec, "deleteTemplate"),
+        "DELETE builtin",
+        &d,
+    ));
+    if d.status != 403 {
+        problems.push(format!(
+            "DELETE /v1/templates/bar answered {} (403 expected)",
+            d.status
+        ));
+    }
+    let d = server.send("DELETE", &session_path, &[], None).await;
+    problems.extend(conformance(
+        &spec,
+        &op_by_id(&spec, "deleteSession"),
+        "deleteSession",
+        &d,
+    ));
+    assert!(problems.is_empty(), "{problems:#?}");
 }
