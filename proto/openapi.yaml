@@ -1,9 +1,6 @@
 # deformd HTTP API v1: the wire contract (in prose: docs/http.md), as OpenAPI 3.1.
 #
-# Hand-written. tests/openapi.rs reads this file with a small parser, so it keeps
-# to a plain subset of YAML: block mappings and sequences, one scalar per line,
-# flow collections only as one-line JSON, block scalars only with `|`, comments
-# only on their own line. Keep it so (or the test fails and says where).
+# Hand-written; tests/openapi.rs checks it against the crate and the live server.
 openapi: 3.1.0
 info:
   title: deformd
