@@ -45,6 +45,12 @@ pub enum SolverError {
     /// analysis and before the factor is allocated.
     #[error("the factorization needs {needed} bytes; the limit is {limit}")]
     TooLarge { needed: usize, limit: usize },
+    /// A solve was asked for a layout the system was not prepared for.
+    #[error("the system was not prepared for these constraints")]
+    NotPrepared,
+    /// Inputs whose sizes or indices do not fit the system.
+    #[error("inconsistent shapes: {0}")]
+    Shape(String),
 }
 
 /// Build a square sparse matrix from triplets; duplicates are summed.
@@ -130,6 +136,15 @@ impl std::fmt::Debug for Cholesky {
 /// Right-hand-side columns the workspace is sized for (x, y, z).
 const MAX_RHS: usize = 3;
 
+/// Workspace of a numeric factorization or a solve of up to [`MAX_RHS`]
+/// columns, for one symbolic analysis.
+fn workspace(sym: &SymbolicCholesky<usize>) -> StackReq {
+    StackReq::any_of(&[
+        sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        sym.solve_in_place_scratch::<f64>(MAX_RHS, Par::Seq),
+    ])
+}
+
 impl Cholesky {
     /// Factorize the symmetric positive definite `a` (lower triangle read)
     /// using a previously computed analysis of its pattern.
@@ -137,18 +152,18 @@ impl Cholesky {
         symbolic: Symbolic,
         a: SparseColMatRef<'_, usize, f64>,
     ) -> Result<Self, SolverError> {
-        let sym = &symbolic.0;
-        let req = StackReq::any_of(&[
-            sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-            sym.solve_in_place_scratch::<f64>(MAX_RHS, Par::Seq),
-        ]);
-        let mut this = Cholesky {
-            values: vec![0.0; sym.len_val()],
-            work: MemBuffer::new(req),
-            symbolic,
-        };
+        let mut this = Self::allocate(symbolic);
         this.refactorize(a)?;
         Ok(this)
+    }
+
+    /// Factor storage and workspace for `symbolic`, not yet factorized.
+    fn allocate(symbolic: Symbolic) -> Self {
+        Cholesky {
+            values: vec![0.0; symbolic.0.len_val()],
+            work: MemBuffer::new(workspace(&symbolic.0)),
+            symbolic,
+        }
     }
 
     /// Recompute the numeric factor for new values on the same pattern.
@@ -261,7 +276,19 @@ impl FixedQuadratic {
         max_factor_bytes: usize,
     ) -> Result<Self, SolverError> {
         let n = q.nrows();
-        debug_assert!(known.windows(2).all(|w| w[0] < w[1]));
+        if q.ncols() != n {
+            return Err(SolverError::Shape(format!(
+                "Q is {} by {}, not square",
+                q.nrows(),
+                q.ncols()
+            )));
+        }
+        if !known.windows(2).all(|w| w[0] < w[1]) || known.last().is_some_and(|&k| k >= n) {
+            return Err(SolverError::Shape(format!(
+                "the known unknowns must be sorted, distinct and below {n}"
+            )));
+        }
+        check_soft(soft, n)?;
         let mut local = vec![0u32; n];
         for &k in known {
             local[k] = KNOWN;
@@ -297,16 +324,10 @@ impl FixedQuadratic {
         let base = sparse_from_triplets(free.len(), free.len(), &triplets)?;
         let diag_pos = diagonal_positions(base.as_ref());
         let symbolic = Symbolic::analyze(base.as_ref(), layout)?;
-        let work = StackReq::any_of(&[
-            symbolic
-                .0
-                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-            symbolic.0.solve_in_place_scratch::<f64>(MAX_RHS, Par::Seq),
-        ]);
         // What `bytes()` will account, known before the factor is allocated.
         let needed = system_bytes(
             symbolic.factor_len(),
-            work.size_bytes(),
+            workspace(&symbolic.0).size_bytes(),
             &base,
             coupling.len(),
             n,
@@ -318,12 +339,8 @@ impl FixedQuadratic {
             });
         }
         let system = base.clone();
-        // Placeholder factor; replaced right below by `set_soft`.
-        let factor = Cholesky {
-            values: vec![0.0; symbolic.0.len_val()],
-            work: MemBuffer::new(work),
-            symbolic,
-        };
+        // Factorized right below by `set_soft`.
+        let factor = Cholesky::allocate(symbolic);
         let mut this = FixedQuadratic {
             n,
             known: known.to_vec(),
@@ -343,7 +360,9 @@ impl FixedQuadratic {
 
     /// Replace the soft set and weights: numeric refactorization only, the
     /// symbolic analysis is kept (the pattern does not change).
+    /// Refused ([`SolverError::Shape`]) for an unknown `>= n`.
     pub fn set_soft(&mut self, soft: &[(usize, f64)]) -> Result<(), SolverError> {
+        check_soft(soft, self.n)?;
         self.soft = soft.to_vec();
         let vals = self.system.val_mut();
         vals.copy_from_slice(self.base.val());
@@ -360,7 +379,8 @@ impl FixedQuadratic {
 
     /// Solve for all unknowns. Shapes: `b` #N by c, `known_values` #K by c
     /// (in the order of `known`), `soft_targets` #S by c (in the order of the
-    /// soft set last given). Writes #N by c into `out`.
+    /// soft set last given). Writes #N by c into `out` (any strides), which is
+    /// left untouched on error.
     pub fn solve_into(
         &mut self,
         b: MatRef<'_, f64>,
@@ -370,6 +390,29 @@ impl FixedQuadratic {
     ) -> Result<(), SolverError> {
         let c = b.ncols();
         let u = self.free.len();
+        let shapes = [
+            ("B", b.nrows(), b.ncols(), self.n),
+            (
+                "the known values",
+                known_values.nrows(),
+                known_values.ncols(),
+                self.known.len(),
+            ),
+            (
+                "the soft targets",
+                soft_targets.nrows(),
+                soft_targets.ncols(),
+                self.soft.len(),
+            ),
+            ("the output", out.nrows(), out.ncols(), self.n),
+        ];
+        for (what, rows, cols, want) in shapes {
+            if rows != want || cols != c {
+                return Err(SolverError::Shape(format!(
+                    "{what} is {rows} by {cols}; expected {want} by {c}"
+                )));
+            }
+        }
         if self.rhs.ncols() != c {
             self.rhs = Mat::zeros(u, c);
         }
@@ -394,13 +437,12 @@ impl FixedQuadratic {
         if u > 0 {
             self.factor.solve_in_place(self.rhs.as_mut());
         }
+        if !(0..c).all(|j| self.rhs.col(j).iter().all(|x| x.is_finite())) {
+            return Err(SolverError::NonFinite);
+        }
         for j in 0..c {
             for (l, &g) in self.free.iter().enumerate() {
-                let x = self.rhs[(l, j)];
-                if !x.is_finite() {
-                    return Err(SolverError::NonFinite);
-                }
-                out[(g, j)] = x;
+                out[(g, j)] = self.rhs[(l, j)];
             }
             for (p, &k) in self.known.iter().enumerate() {
                 out[(k, j)] = known_values[(p, j)];
@@ -453,6 +495,16 @@ impl FixedQuadratic {
             self.coupling.len(),
             self.n,
         )
+    }
+}
+
+/// Refuse a soft set with an unknown outside `0..n`.
+fn check_soft(soft: &[(usize, f64)], n: usize) -> Result<(), SolverError> {
+    match soft.iter().find(|&&(i, _)| i >= n) {
+        Some(&(i, _)) => Err(SolverError::Shape(format!(
+            "soft unknown {i} is out of range ({n} unknowns)"
+        ))),
+        None => Ok(()),
     }
 }
 
@@ -680,6 +732,52 @@ mod tests {
         assert!(
             FixedQuadratic::with_layout(q.as_ref(), &[0], &[], FactorLayout::Auto, needed).is_ok()
         );
+    }
+
+    #[test]
+    fn inconsistent_shapes_are_errors_not_panics() {
+        let q = random_spd(10, 2);
+        let shape =
+            |r: Result<FixedQuadratic, SolverError>| matches!(r, Err(SolverError::Shape(_)));
+        assert!(shape(FixedQuadratic::new(q.as_ref(), &[3, 1], &[])));
+        assert!(shape(FixedQuadratic::new(q.as_ref(), &[1, 1], &[])));
+        assert!(shape(FixedQuadratic::new(q.as_ref(), &[10], &[])));
+        assert!(shape(FixedQuadratic::new(q.as_ref(), &[], &[(10, 1.0)])));
+        let mut fq = FixedQuadratic::new(q.as_ref(), &[0, 4], &[(7, 2.0)]).unwrap();
+        assert!(matches!(
+            fq.set_soft(&[(11, 1.0)]),
+            Err(SolverError::Shape(_))
+        ));
+        let (b, y, t) = (rhs(10, 3, 0.1), rhs(2, 3, 0.2), rhs(1, 3, 0.3));
+        let x = fq.solve(b.as_ref(), y.as_ref(), t.as_ref()).unwrap();
+        for (b, y, t) in [
+            (rhs(9, 3, 0.1), y.clone(), t.clone()),
+            (b.clone(), rhs(3, 3, 0.2), t.clone()),
+            (b.clone(), y.clone(), rhs(0, 3, 0.3)),
+            (b.clone(), rhs(2, 2, 0.2), t.clone()),
+        ] {
+            let mut out = Mat::from_fn(10, 3, |_, _| 7.0);
+            let e = fq.solve_into(b.as_ref(), y.as_ref(), t.as_ref(), out.as_mut());
+            assert!(matches!(e, Err(SolverError::Shape(_))), "{e:?}");
+            assert!(
+                out.col_iter().all(|c| c.iter().all(|&v| v == 7.0)),
+                "out untouched"
+            );
+        }
+        // A row-major output view receives the same solution.
+        let mut rows = vec![[0.0f64; 3]; 10];
+        fq.solve_into(
+            b.as_ref(),
+            y.as_ref(),
+            t.as_ref(),
+            MatMut::from_row_major_slice_mut(rows.as_flattened_mut(), 10, 3),
+        )
+        .unwrap();
+        for (i, r) in rows.iter().enumerate() {
+            for d in 0..3 {
+                assert_eq!(r[d], x[(i, d)]);
+            }
+        }
     }
 
     #[test]
