@@ -102,6 +102,35 @@ fn offsets(counts: &[usize]) -> Vec<usize> {
     off
 }
 
+/// CSR arrays (#buckets + 1 offsets, values) of the `(bucket, value)` pairs
+/// that `pairs` yields, each bucket's values in the order yielded: a counting
+/// pass, a prefix sum and a filling pass over the same pairs (a counting sort).
+fn csr<T, I>(buckets: usize, pairs: impl Fn() -> I) -> (Vec<usize>, Vec<T>)
+where
+    T: Copy + Default,
+    I: Iterator<Item = (usize, T)>,
+{
+    // `for_each` (internal iteration) keeps flattened producers as fast as
+    // hand-written loops.
+    let mut cursor = vec![0usize; buckets];
+    pairs().for_each(|(b, _)| cursor[b] += 1);
+    let off = offsets(&cursor);
+    cursor.copy_from_slice(&off[..buckets]);
+    let mut values = vec![T::default(); off[buckets]];
+    pairs().for_each(|(b, v)| {
+        values[cursor[b]] = v;
+        cursor[b] += 1;
+    });
+    (off, values)
+}
+
+/// The distinct vertices of face `t`, in face order.
+fn face_vertices(t: &[u32; 3]) -> impl Iterator<Item = u32> + '_ {
+    (0..3)
+        .filter(move |&k| !t[..k].contains(&t[k]))
+        .map(move |k| t[k])
+}
+
 /// The distinct undirected edges of face `t`, as directed pairs in face order
 /// (self-loops and repeats dropped).
 fn face_edges(t: &[u32; 3]) -> ([(u32, u32); 3], usize) {
@@ -131,56 +160,33 @@ impl Topology {
         let nv = mesh.positions.len();
         let valid = |t: &[u32; 3]| t.iter().all(|&v| (v as usize) < nv);
 
+        let faces = || {
+            mesh.triangles
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| valid(t))
+                .map(|(f, t)| (f as u32, t))
+        };
+
         // --- Vertex-to-faces CSR (each distinct vertex of a face once). ---
-        let mut vf_count = vec![0usize; nv];
-        for t in mesh.triangles.iter().filter(|t| valid(t)) {
-            for (k, &v) in t.iter().enumerate() {
-                if !t[..k].contains(&v) {
-                    vf_count[v as usize] += 1;
-                }
-            }
-        }
-        let vf_off = offsets(&vf_count);
-        let mut cursor: Vec<usize> = vf_off[..nv].to_vec();
-        let mut vf = vec![0u32; vf_off[nv]];
-        for (f, t) in mesh.triangles.iter().enumerate() {
-            if !valid(t) {
-                continue;
-            }
-            for (k, &v) in t.iter().enumerate() {
-                if !t[..k].contains(&v) {
-                    vf[cursor[v as usize]] = f as u32;
-                    cursor[v as usize] += 1;
-                }
-            }
-        }
+        let (vf_off, vf) = csr(nv, || {
+            faces().flat_map(|(f, t)| face_vertices(t).map(move |v| (v as usize, f)))
+        });
 
         // --- Face-edge incidences bucketed by the smaller vertex. ---
-        let mut inc_count = vec![0usize; nv];
-        for t in mesh.triangles.iter().filter(|t| valid(t)) {
-            let (es, n) = face_edges(t);
-            for &(a, b) in &es[..n] {
-                inc_count[a.min(b) as usize] += 1;
-            }
-        }
-        let inc_off = offsets(&inc_count);
-        cursor.copy_from_slice(&inc_off[..nv]);
-        let mut inc = vec![Incidence::default(); inc_off[nv]];
-        for (f, t) in mesh.triangles.iter().enumerate() {
-            if !valid(t) {
-                continue;
-            }
-            let (es, n) = face_edges(t);
-            for &(a, b) in &es[..n] {
-                let lo = a.min(b) as usize;
-                inc[cursor[lo]] = Incidence {
-                    other: a.max(b),
-                    face: f as u32,
-                    forward: a < b,
-                };
-                cursor[lo] += 1;
-            }
-        }
+        let (inc_off, mut inc) = csr(nv, || {
+            faces().flat_map(|(face, t)| {
+                let (es, n) = face_edges(t);
+                es.into_iter().take(n).map(move |(a, b)| {
+                    let incidence = Incidence {
+                        other: a.max(b),
+                        face,
+                        forward: a < b,
+                    };
+                    (a.min(b) as usize, incidence)
+                })
+            })
+        });
 
         // --- Unique edges, face counts, boundary half-edges. ---
         let mut edges = Vec::with_capacity(inc.len() / 2 + 1);
@@ -217,24 +223,15 @@ impl Topology {
 
         // --- One-rings: edges are sorted by (a, b), so pushing b to a and a
         // to b in edge order leaves each ring sorted. ---
-        let mut deg = vec![0usize; nv];
-        for &[a, b] in &edges {
-            deg[a as usize] += 1;
-            deg[b as usize] += 1;
-        }
-        let ring_off = offsets(&deg);
-        cursor.copy_from_slice(&ring_off[..nv]);
-        let mut ring = vec![0u32; ring_off[nv]];
-        for &[a, b] in &edges {
-            ring[cursor[a as usize]] = b;
-            cursor[a as usize] += 1;
-            ring[cursor[b as usize]] = a;
-            cursor[b as usize] += 1;
-        }
+        let (ring_off, ring) = csr(nv, || {
+            edges
+                .iter()
+                .flat_map(|&[a, b]| [(a as usize, b), (b as usize, a)])
+        });
 
         // --- Components over faces, numbered by smallest vertex. ---
         let mut sets = DisjointSets::new(nv);
-        for t in mesh.triangles.iter().filter(|t| valid(t)) {
+        for (_, t) in faces() {
             sets.union(t[0], t[1]);
             sets.union(t[1], t[2]);
         }
@@ -537,5 +534,15 @@ mod tests {
         assert_eq!(top.component_count(), 0);
         assert!(top.edges().is_empty());
         assert!(!top.is_closed());
+    }
+
+    #[test]
+    fn csr_groups_values_by_bucket_in_order() {
+        let pairs = [(2usize, 'a'), (0, 'b'), (2, 'c'), (3, 'd'), (0, 'e')];
+        let (off, values) = csr(5, || pairs.iter().copied());
+        assert_eq!(off, vec![0, 2, 2, 4, 5, 5]);
+        assert_eq!(values, vec!['b', 'e', 'a', 'c', 'd']);
+        let (off, values) = csr::<u32, _>(3, std::iter::empty);
+        assert_eq!((off, values), (vec![0, 0, 0, 0], vec![]));
     }
 }
