@@ -56,9 +56,37 @@ fn count(tok: Option<&[u8]>, what: &str, line: usize) -> Result<usize, ImportErr
 /// [`ImportError::NoTriangles`] when there is no face.
 pub fn read_off(bytes: &[u8]) -> Result<Surface, ImportError> {
     let mut it = lines(bytes).filter(|(_, l)| tokens(l).next().is_some());
-    let mut last_line = 0usize;
+    let header = read_header(&mut it)?;
+    // Capacities bounded by the file size, whatever the counts claim.
+    let cap = bytes.len() / 8 + 1;
+    let (positions, last_line) = read_vertices(&mut it, &header, cap)?;
+    let triangles = read_faces(&mut it, &header, last_line, cap)?;
+    if triangles.is_empty() {
+        return Err(ImportError::NoTriangles);
+    }
+    Ok(Surface {
+        positions,
+        triangles,
+        texcoords: Vec::new(),
+        triangle_texcoords: None,
+    })
+}
 
-    // Header and counts.
+/// What the header and counts say.
+struct Header {
+    /// Coordinates per vertex line (3, or 4 for homogeneous `4OFF`).
+    dim: usize,
+    vertices: usize,
+    faces: usize,
+    /// Line of the counts.
+    line: usize,
+}
+
+/// The header keyword (optional) and the counts `#V #F [#E]`, on the header
+/// line or the next non-blank one.
+fn read_header<'a>(
+    it: &mut impl Iterator<Item = (usize, &'a [u8])>,
+) -> Result<Header, ImportError> {
     let (ln, first) = it.next().ok_or_else(|| syntax(1, "empty file"))?;
     let mut toks = tokens(first).peekable();
     let mut dim = 3usize;
@@ -97,16 +125,28 @@ pub fn read_off(bytes: &[u8]) -> Result<Surface, ImportError> {
     if cl != ln {
         toks = tokens(cline).peekable();
     }
-    let nv = count(toks.next(), "vertex", cl)?;
-    let nf = count(toks.next(), "face", cl)?;
+    Ok(Header {
+        dim,
+        vertices: count(toks.next(), "vertex", cl)?,
+        faces: count(toks.next(), "face", cl)?,
+        line: cl,
+    })
+}
 
-    // Vertices.
-    let cap = bytes.len() / 8 + 1;
+/// The `header.vertices` vertex lines, and the line of the last one (the
+/// counts line when there is none).
+fn read_vertices<'a>(
+    it: &mut impl Iterator<Item = (usize, &'a [u8])>,
+    header: &Header,
+    cap: usize,
+) -> Result<(Vec<[f64; 3]>, usize), ImportError> {
+    let (nv, dim) = (header.vertices, header.dim);
     let mut positions = Vec::with_capacity(nv.min(cap));
+    let mut last_line = header.line;
     for k in 0..nv {
         let (ln, l) = it.next().ok_or_else(|| {
             syntax(
-                last_line.max(cl) + 1,
+                last_line + 1,
                 format!("file ends after {k} of {nv} vertices"),
             )
         })?;
@@ -130,17 +170,24 @@ pub fn read_off(bytes: &[u8]) -> Result<Surface, ImportError> {
         }
         positions.push(p);
     }
+    Ok((positions, last_line))
+}
 
-    // Faces.
+/// The `header.faces` face lines after line `after`, fan-triangulated.
+fn read_faces<'a>(
+    it: &mut impl Iterator<Item = (usize, &'a [u8])>,
+    header: &Header,
+    after: usize,
+    cap: usize,
+) -> Result<Vec<[u32; 3]>, ImportError> {
+    let (nv, nf) = (header.vertices, header.faces);
     let mut triangles = Vec::with_capacity(nf.min(cap));
     let mut corners: Vec<u32> = Vec::with_capacity(8);
+    let mut last_line = after;
     for k in 0..nf {
-        let (ln, l) = it.next().ok_or_else(|| {
-            syntax(
-                last_line.max(cl) + 1,
-                format!("file ends after {k} of {nf} faces"),
-            )
-        })?;
+        let (ln, l) = it
+            .next()
+            .ok_or_else(|| syntax(last_line + 1, format!("file ends after {k} of {nf} faces")))?;
         last_line = ln;
         let mut ft = tokens(l);
         let n = ft
@@ -175,15 +222,7 @@ pub fn read_off(bytes: &[u8]) -> Result<Surface, ImportError> {
             triangles.push([corners[0], w[0], w[1]]);
         }
     }
-    if triangles.is_empty() {
-        return Err(ImportError::NoTriangles);
-    }
-    Ok(Surface {
-        positions,
-        triangles,
-        texcoords: Vec::new(),
-        triangle_texcoords: None,
-    })
+    Ok(triangles)
 }
 
 #[cfg(test)]
