@@ -1,13 +1,14 @@
 //! ARAP (Sorkine & Alexa 2007) against the invariance matrix of
 //! ALGORITHMS.md §4 and §13: rest and translation are exact, a rigid motion
 //! is a fixed point and is reached from rest, the energy never increases,
-//! rotations are proper, the factorization is reused, soft tends to hard.
+//! the factorization is reused, soft tends to hard. (The rotation fitting
+//! has its own tests in `deform::rotations`.)
 //! Reference figures come from the numpy oracle
 //! `../shared/algorithms_checks/t3_arap.py` / `t3b.py` on the same strip.
 
 use std::sync::Arc;
 
-use deformd::deform::arap::{best_rotation, best_rotation_from, Arap};
+use deformd::deform::arap::Arap;
 use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weights};
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -264,61 +265,6 @@ fn tolerance_stops_early() {
     let k = h.len() - 1;
     assert!((h[k] - h[k - 1]).abs() / h[k] < 1e-3);
     assert!((h[k - 1] - h[k - 2]).abs() / h[k - 1] >= 1e-3);
-}
-
-#[test]
-fn reflection_guard_gives_proper_rotations() {
-    let mut seed = 12345u64;
-    let mut rnd = || {
-        seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
-    };
-    let mut cases = vec![
-        Matrix3::from_diagonal(&Vector3::new(1.0, 2.0, -3.0)),
-        Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, 1.0)),
-        // Rank 2 (a planar one-ring) and rank 1.
-        Matrix3::new(1.0, 0.2, 0.0, 0.3, 2.0, 0.0, 0.0, 0.0, 0.0),
-        Matrix3::new(1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    ];
-    while cases.len() < 200 {
-        let s = Matrix3::from_fn(|_, _| rnd());
-        if s.determinant() < 0.0 {
-            cases.push(s);
-        }
-    }
-    for s in &cases {
-        let r = best_rotation(s);
-        assert!(
-            (r.determinant() - 1.0).abs() < 1e-12,
-            "det {}",
-            r.determinant()
-        );
-        assert!((r.transpose() * r - Matrix3::identity()).abs().max() < 1e-12);
-        // R maximises tr(R S) over SO(3): compare with random rotations near R and far.
-        let best = (r * s).trace();
-        for k in 0..20 {
-            let axis = Vector3::new(rnd(), rnd(), rnd());
-            let angle = if k < 10 { 1e-3 * rnd() } else { 3.0 * rnd() };
-            let q = Rotation3::from_scaled_axis(axis.normalize() * angle).matrix() * r;
-            assert!((q * s).trace() <= best + 1e-12);
-        }
-    }
-    // The warm-started Newton path gives the SVD answer from any guess.
-    for s in &cases[4..] {
-        let r = best_rotation(s);
-        for k in 0..5 {
-            let axis = Vector3::new(rnd(), rnd(), rnd());
-            let angle = [0.0, 1e-3, 0.1, 1.0, 3.0][k];
-            let guess = Rotation3::from_scaled_axis(axis.normalize() * angle).matrix() * r;
-            let rf = best_rotation_from(s, &guess);
-            assert!((rf - r).abs().max() < 1e-9, "guess at {angle} rad");
-        }
-    }
-    // Non-finite input is not propagated.
-    let nan = Matrix3::from_element(f64::NAN);
-    assert_eq!(best_rotation(&nan), Matrix3::identity());
 }
 
 #[test]

@@ -16,8 +16,9 @@
 //! component; this changes the energy by a relative ~1e-12.
 //!
 //! Iteration semantics: each iteration runs the local step (best rotations
-//! `R_i` for the *current* positions) and then the global step (new
-//! positions for those rotations), libigl's order (`arap_solve`). The
+//! `R_i` for the *current* positions, [`rotations`](crate::deform::rotations))
+//! and then the global step (new positions for those rotations), libigl's
+//! order (`arap_solve`). The
 //! current positions start as the caller's `initial` (the previous solution,
 //! or the rest mesh) **as given**: the first local step fits the rotations
 //! to that shape and the first global step imposes the constraints. This is
@@ -54,6 +55,7 @@ use rayon::prelude::*;
 
 use crate::deform::operators::cotangent_weights;
 use crate::deform::prepared::KeyedSystem;
+use crate::deform::rotations::{best_rotation, best_rotation_from, covariance};
 use crate::deform::solver::{sparse_from_triplets, FactorLayout, SparseMatrix};
 use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError, Weights};
 use crate::mesh::{Topology, TriMesh};
@@ -119,220 +121,34 @@ impl std::fmt::Debug for Arap {
     }
 }
 
-/// Rotation `R ∈ SO(3)` maximising `tr(R S)` for a 3×3 covariance
-/// `S = Σ_j w_j e_j e'_jᵀ` (Sorkine 2009, ALGORITHMS.md §4.2): with
-/// `S = U Σ Vᵀ`, `R = V Uᵀ`; when `det R < 0` the column of `U` for the
-/// smallest singular value is negated (CGAL's reflection fix). Returns the
-/// identity for a non-finite `S` or if the SVD does not converge.
-pub fn best_rotation(s: &Matrix3<f64>) -> Matrix3<f64> {
-    if !s.iter().all(|x| x.is_finite()) {
-        return Matrix3::identity();
-    }
-    let Some(svd) = s.try_svd(true, true, f64::EPSILON, 1000) else {
-        return Matrix3::identity();
-    };
-    let (Some(mut u), Some(v_t)) = (svd.u, svd.v_t) else {
-        return Matrix3::identity();
-    };
-    let mut r = v_t.transpose() * u.transpose();
-    if r.determinant() < 0.0 {
-        let sv = svd.singular_values;
-        let mut smallest = 0;
-        for k in 1..3 {
-            if sv[k] < sv[smallest] {
-                smallest = k;
-            }
-        }
-        u.column_mut(smallest).neg_mut();
-        r = v_t.transpose() * u.transpose();
-    }
-    r
-}
-
-/// Newton steps allowed before [`best_rotation_from`] falls back to the SVD.
-const NEWTON_STEPS: usize = 8;
-/// Newton stops once the rotation update is below this angle (radians).
-const NEWTON_STEP_TOL: f64 = 1e-11;
-/// Smallest pivot of `tr(A) I − sym(A)` accepted, relative to `‖S‖_F`.
-const NEWTON_MARGIN: f64 = 1e-4;
-
-/// Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method).
-fn quat_from_matrix(r: &Matrix3<f64>) -> [f64; 4] {
-    let t = r[(0, 0)] + r[(1, 1)] + r[(2, 2)];
-    let q = if t > 0.0 {
-        let s = 2.0 * (t + 1.0).sqrt();
-        [
-            0.25 * s,
-            (r[(2, 1)] - r[(1, 2)]) / s,
-            (r[(0, 2)] - r[(2, 0)]) / s,
-            (r[(1, 0)] - r[(0, 1)]) / s,
-        ]
-    } else if r[(0, 0)] > r[(1, 1)] && r[(0, 0)] > r[(2, 2)] {
-        let s = 2.0 * (1.0 + r[(0, 0)] - r[(1, 1)] - r[(2, 2)]).max(0.0).sqrt();
-        [
-            (r[(2, 1)] - r[(1, 2)]) / s,
-            0.25 * s,
-            (r[(0, 1)] + r[(1, 0)]) / s,
-            (r[(0, 2)] + r[(2, 0)]) / s,
-        ]
-    } else if r[(1, 1)] > r[(2, 2)] {
-        let s = 2.0 * (1.0 + r[(1, 1)] - r[(0, 0)] - r[(2, 2)]).max(0.0).sqrt();
-        [
-            (r[(0, 2)] - r[(2, 0)]) / s,
-            (r[(0, 1)] + r[(1, 0)]) / s,
-            0.25 * s,
-            (r[(1, 2)] + r[(2, 1)]) / s,
-        ]
-    } else {
-        let s = 2.0 * (1.0 + r[(2, 2)] - r[(0, 0)] - r[(1, 1)]).max(0.0).sqrt();
-        [
-            (r[(1, 0)] - r[(0, 1)]) / s,
-            (r[(0, 2)] + r[(2, 0)]) / s,
-            (r[(1, 2)] + r[(2, 1)]) / s,
-            0.25 * s,
-        ]
-    };
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    if n.is_finite() && n > 0.5 {
-        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
-    } else {
-        [1.0, 0.0, 0.0, 0.0]
-    }
-}
-
-/// Rotation matrix of a unit quaternion (w, x, y, z).
-fn matrix_from_quat(q: &[f64; 4]) -> Matrix3<f64> {
-    let [w, x, y, z] = *q;
-    Matrix3::new(
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - w * z),
-        2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
-    )
-}
-
-/// Newton's method for `max_R tr(R S)` on SO(3) from `guess`; `None` when it
-/// does not certify the maximum (then the SVD is used).
-///
-/// With `A = R S` and the update `R ← exp([ω]×) R`, the second-order model is
-/// `tr A + gᵀω − ½ ωᵀ H ω` with `g = (A₂₃ − A₃₂, A₃₁ − A₁₃, A₁₂ − A₂₁)` and
-/// `H = tr(A) I − sym(A)`, so `ω = H⁻¹ g` (the step is applied through the
-/// quaternion `(1, ω/2)`, a retraction that keeps `R` exactly orthonormal).
-/// At a critical point `A` is symmetric with eigenvalues `±σ_k`, and `H`
-/// positive definite (all pairwise sums of those eigenvalues `> 0`) holds only
-/// at the maximiser with `det R = +1` — the SVD answer with the reflection
-/// fix. So convergence with `H` safely positive definite certifies the
-/// result; otherwise (rank ≤ 1 or nearly degenerate `S`, a far guess) `None`.
-fn newton_rotation(s: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    let scale = s.norm();
-    if !(scale.is_finite() && scale > 0.0) {
-        return None;
-    }
-    let margin = NEWTON_MARGIN * scale;
-    let mut q = quat_from_matrix(guess);
-    for _ in 0..NEWTON_STEPS {
-        let r = matrix_from_quat(&q);
-        let a = r * s;
-        let g = [
-            a[(1, 2)] - a[(2, 1)],
-            a[(2, 0)] - a[(0, 2)],
-            a[(0, 1)] - a[(1, 0)],
-        ];
-        let t = a[(0, 0)] + a[(1, 1)] + a[(2, 2)];
-        let h00 = t - a[(0, 0)];
-        let h11 = t - a[(1, 1)];
-        let h22 = t - a[(2, 2)];
-        let h01 = -0.5 * (a[(0, 1)] + a[(1, 0)]);
-        let h02 = -0.5 * (a[(0, 2)] + a[(2, 0)]);
-        let h12 = -0.5 * (a[(1, 2)] + a[(2, 1)]);
-        // LDLᵀ of H with a positive-definiteness margin.
-        let d0 = h00;
-        // `d > margin` is false for NaN too.
-        let pd = |d: f64| d > margin;
-        if !pd(d0) {
-            return None;
-        }
-        let l10 = h01 / d0;
-        let l20 = h02 / d0;
-        let d1 = h11 - l10 * h01;
-        if !pd(d1) {
-            return None;
-        }
-        let l21 = (h12 - l20 * h01) / d1;
-        let d2 = h22 - l20 * h02 - l21 * l21 * d1;
-        if !pd(d2) {
-            return None;
-        }
-        let y1 = g[1] - l10 * g[0];
-        let y2 = g[2] - l20 * g[0] - l21 * y1;
-        let w2 = y2 / d2;
-        let w1 = y1 / d1 - l21 * w2;
-        let w0 = g[0] / d0 - l10 * w1 - l20 * w2;
-        // q ← (1, ω/2) ⊗ q, normalised.
-        let (dx, dy, dz) = (0.5 * w0, 0.5 * w1, 0.5 * w2);
-        let [qw, qx, qy, qz] = q;
-        let nq = [
-            qw - (dx * qx + dy * qy + dz * qz),
-            qx + dx * qw + (dy * qz - dz * qy),
-            qy + dy * qw + (dz * qx - dx * qz),
-            qz + dz * qw + (dx * qy - dy * qx),
-        ];
-        let n = (nq[0] * nq[0] + nq[1] * nq[1] + nq[2] * nq[2] + nq[3] * nq[3]).sqrt();
-        if !(n.is_finite() && n > 0.0) {
-            return None;
-        }
-        q = [nq[0] / n, nq[1] / n, nq[2] / n, nq[3] / n];
-        if w0 * w0 + w1 * w1 + w2 * w2 < NEWTON_STEP_TOL * NEWTON_STEP_TOL {
-            return Some(matrix_from_quat(&q));
-        }
-    }
-    None
-}
-
-/// [`best_rotation`] warm-started from `guess` (the previous rotation): a
-/// few certified Newton steps (see `newton_rotation`), falling back to the
-/// SVD when they do not certify the maximum. Same result as
-/// [`best_rotation`] to ~1e-12, several times faster when `guess` is close.
-pub fn best_rotation_from(s: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
-    newton_rotation(s, guess).unwrap_or_else(|| best_rotation(s))
-}
-
-/// Covariance `S_i = Σ_j w_ij e_ij e'_ijᵀ` of vertex `i` (ALGORITHMS.md §4.2).
-#[inline]
-fn covariance(
-    i: usize,
-    offsets: &[usize],
-    nbr: &[u32],
-    edge: &[[f64; 4]],
-    pos: &[[f64; 3]],
-) -> Matrix3<f64> {
-    let pi = pos[i];
-    let mut s = [0.0f64; 9];
-    for e in offsets[i]..offsets[i + 1] {
-        let pj = pos[nbr[e] as usize];
-        let [ex, ey, ez, w] = edge[e];
-        let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
-        let we = [w * ex, w * ey, w * ez];
-        for a in 0..3 {
-            for b in 0..3 {
-                s[3 * a + b] += we[a] * d[b];
-            }
-        }
-    }
-    Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8])
-}
-
 /// Fused local step (ALGORITHMS.md §4.2), in parallel over vertex chunks:
 /// for every vertex `i`, the best rotation for `pos` (#V by 3),
 /// warm-started from the rotation currently in `rot[i]` and written back,
 /// then the vertex's energy term `Σ_j w_ij ‖e'_ij − R_i e_ij‖²` with that new
 /// rotation, summed per chunk into `partial` (#V/CHUNK rounded up). The sum
 /// of `partial` is thus `min_R E(pos, R)`.
+/// The spokes `(e_ij, w_ij, e'_ij)` of vertex `i` for [`covariance`]: rest
+/// edge and weight from `edge`, deformed edge from `pos` (#V by 3).
+#[inline]
+fn spokes<'a>(
+    i: usize,
+    offsets: &[usize],
+    nbr: &'a [u32],
+    edge: &'a [[f64; 4]],
+    pos: &'a [[f64; 3]],
+) -> impl Iterator<Item = ([f64; 3], f64, [f64; 3])> + 'a {
+    let pi = pos[i];
+    (offsets[i]..offsets[i + 1]).map(move |e| {
+        let pj = pos[nbr[e] as usize];
+        let [ex, ey, ez, w] = edge[e];
+        (
+            [ex, ey, ez],
+            w,
+            [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]],
+        )
+    })
+}
+
 fn local_pass(
     offsets: &[usize],
     nbr: &[u32],
@@ -349,22 +165,9 @@ fn local_pass(
             for (k, r) in chunk.iter_mut().enumerate() {
                 let i = c * CHUNK + k;
                 let pi = pos[i];
-                let ring = offsets[i]..offsets[i + 1];
-                let mut s = [0.0f64; 9];
-                for e in ring.clone() {
-                    let pj = pos[nbr[e] as usize];
-                    let [ex, ey, ez, w] = edge[e];
-                    let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
-                    let we = [w * ex, w * ey, w * ez];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            s[3 * a + b] += we[a] * d[b];
-                        }
-                    }
-                }
-                let sm = Matrix3::new(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8]);
+                let sm = covariance(spokes(i, offsets, nbr, edge, pos));
                 let ro = best_rotation_from(&sm, r);
-                for e in ring {
+                for e in offsets[i]..offsets[i + 1] {
                     let pj = pos[nbr[e] as usize];
                     let [ex, ey, ez, w] = edge[e];
                     let res = [
@@ -574,13 +377,13 @@ impl Arap {
                     .iter()
                     .all(|&j| (j as usize) < m);
                 if ok {
-                    *r = best_rotation(&covariance(
+                    *r = best_rotation(&covariance(spokes(
                         i,
                         &self.offsets,
                         &self.nbr,
                         &self.edge,
                         positions,
-                    ));
+                    )));
                 }
             }
             return;

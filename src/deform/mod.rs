@@ -11,7 +11,8 @@
 //! - [`laplacian`]: naive Laplacian editing, uniform or cotangent weights;
 //! - [`lse`]: Laplacian surface editing with linearised similarity transforms
 //!   (Sorkine et al. 2004), a coupled 3n×3n system;
-//! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa 2007).
+//! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa
+//!   2007), with the rotation fitting of its local step in [`rotations`].
 
 pub mod arap;
 pub mod constraints;
@@ -19,6 +20,7 @@ pub mod laplacian;
 pub mod lse;
 pub mod operators;
 pub mod prepared;
+pub mod rotations;
 pub mod solver;
 
 use std::sync::Arc;
