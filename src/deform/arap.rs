@@ -46,10 +46,11 @@
 //! chunks for the local step, the right-hand side and the energy (per-chunk
 //! partial sums added in a fixed order, so results are deterministic), and
 //! every buffer allocated in `new`/`prepare` — the iteration loop allocates
-//! nothing.
+//! nothing. The right-hand side and the positions are #V by 3 row arrays
+//! that the solver reads and writes through strided views, without copies.
 
 use faer::sparse::Triplet;
-use faer::Mat;
+use faer::{MatMut, MatRef};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
@@ -96,13 +97,11 @@ pub struct Arap {
     /// Soft set passed to the solver, (vertex, w/2) (see `prepare`).
     soft_half: Vec<(usize, f64)>,
     rotations: Vec<Matrix3<f64>>,
-    /// Current positions, #V rows.
+    /// Current positions, #V rows; the solver writes the global step's
+    /// solution here.
     pos: Vec<[f64; 3]>,
-    /// Right-hand side rows, filled in parallel.
+    /// Right-hand side rows (#V), filled in parallel, read by the solver.
     rhs_rows: Vec<[f64; 3]>,
-    /// #V by 3 right-hand side and solution.
-    rhs: Mat<f64>,
-    sol: Mat<f64>,
     /// Per-chunk energy partial sums.
     partial: Vec<f64>,
     /// Energy after each iteration of the last solve.
@@ -322,8 +321,6 @@ impl Arap {
             soft_half: Vec::new(),
             rotations: vec![Matrix3::identity(); n],
             rhs_rows: vec![[0.0; 3]; n],
-            rhs: Mat::zeros(n, 3),
-            sol: Mat::zeros(n, 3),
             partial: vec![0.0; n.div_ceil(CHUNK)],
             history: Vec::with_capacity(iterations.clamp(1, HISTORY_CAP)),
         }
@@ -463,13 +460,12 @@ impl Arap {
     }
 
     fn global_step_prepared(&mut self, layout: &Layout) -> Result<(), DeformError> {
-        let (offsets, nbr, edge, half, rot, n) = (
+        let (offsets, nbr, edge, half, rot) = (
             &self.offsets,
             &self.nbr,
             &self.edge,
             &self.half_sum,
             &self.rotations,
-            self.n,
         );
         self.rhs_rows
             .par_chunks_mut(CHUNK)
@@ -477,9 +473,6 @@ impl Arap {
             .for_each(|(c, rows)| {
                 for (k, b) in rows.iter_mut().enumerate() {
                     let i = c * CHUNK + k;
-                    if i >= n {
-                        break;
-                    }
                     let ri = &rot[i];
                     let h = half[i];
                     let mut acc = [0.0; 3];
@@ -497,24 +490,13 @@ impl Arap {
                     *b = acc;
                 }
             });
-        for d in 0..3 {
-            let col = self.rhs.col_as_slice_mut(d);
-            for (x, row) in col.iter_mut().zip(&self.rhs_rows) {
-                *x = row[d];
-            }
-        }
+        let n = self.n;
         self.system.system_mut()?.solve_into(
-            self.rhs.as_ref(),
+            MatRef::from_row_major_slice(self.rhs_rows.as_flattened(), n, 3),
             layout.known_values.as_ref(),
             layout.soft_targets.as_ref(),
-            self.sol.as_mut(),
+            MatMut::from_row_major_slice_mut(self.pos.as_flattened_mut(), n, 3),
         )?;
-        for d in 0..3 {
-            let col = self.sol.col_as_slice(d);
-            for (p, &x) in self.pos.iter_mut().zip(col) {
-                p[d] = x;
-            }
-        }
         Ok(())
     }
 }
