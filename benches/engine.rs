@@ -17,7 +17,8 @@
 //!   the clamped cot matrix) + `prepare` (symbolic analysis and numeric
 //!   Cholesky for the fixed ∪ handle set);
 //! - `solve_s` = one `solve` for the scenario's handle targets from a cold
-//!   start (rest positions as the initial guess).
+//!   start (rest positions as the initial guess), with 1 or 10 iterations
+//!   (tolerance 0) for ARAP on one prepared system.
 //!
 //! `energy_clamped` is computed here exactly as `deform_metrics.py` does
 //! (ARAP spokes energy against the rest mesh with every ½cot clamped at 0
@@ -231,13 +232,17 @@ struct Row {
     flipped: usize,
 }
 
+/// Prepare `method` for `layout` (not timed) and time its solve from `rest`
+/// with at most `iterations` (tolerance 0: run them all).
 fn solve_row(
     method: &mut dyn PreparedMethod,
     layout: &Layout,
     rest: &[[f64; 3]],
     reps: usize,
+    iterations: usize,
 ) -> Result<(f64, Vec<[f64; 3]>, usize), String> {
-    let (t, sol) = timed(reps, || method.solve(layout, rest));
+    method.prepare(layout).map_err(|e| e.to_string())?;
+    let (t, sol) = timed(reps, || method.solve(layout, rest, iterations, 0.0));
     let sol = sol.map_err(|e| e.to_string())?;
     Ok((t, sol.positions, sol.iterations))
 }
@@ -329,7 +334,7 @@ fn main() {
         let mut t_lap_solve = f64::NAN;
         let mut ec_lap = f64::NAN;
         for (k, (sname, layout)) in layouts.iter().enumerate() {
-            match solve_row(lap.as_mut(), layout, rest, reps) {
+            match solve_row(lap.as_mut(), layout, rest, reps, 1) {
                 Ok((t, x, _)) => {
                     let ec = energy_clamped(mesh, &x);
                     if k == translate {
@@ -358,28 +363,24 @@ fn main() {
             (f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN);
         let mut arap_len = 0;
         if !skip_arap {
-            let params = |it: usize| Params {
+            let params = Params {
                 method: Method::Arap,
                 weights: Weights::Cotangent,
-                iterations: it,
-                tolerance: 0.0,
+                ..Params::default()
             };
-            let p10 = params(10);
-            t_arap_ops = timed(reps, || build_method(mesh, &topo, &p10)).0;
-            let (tf, mut arap10, ok) = timed_with(
+            t_arap_ops = timed(reps, || build_method(mesh, &topo, &params)).0;
+            let (tf, mut arap, ok) = timed_with(
                 reps,
-                || build_method(mesh, &topo, &p10),
+                || build_method(mesh, &topo, &params),
                 |m| m.prepare(&layouts[translate].1),
             );
             t_arap_fact = tf;
-            arap_len = arap10.factor_len();
-            let mut arap1 = build_method(mesh, &topo, &params(1));
-            let ok1 = arap1.prepare(&layouts[translate].1);
-            match (ok, ok1) {
-                (Ok(_), Ok(_)) => {
+            arap_len = arap.factor_len();
+            match ok {
+                Ok(_) => {
                     for (k, (sname, layout)) in layouts.iter().enumerate() {
-                        for (it, m) in [(1usize, &mut arap1), (10, &mut arap10)] {
-                            match solve_row(m.as_mut(), layout, rest, reps) {
+                        for it in [1usize, 10] {
+                            match solve_row(arap.as_mut(), layout, rest, reps, it) {
                                 Ok((t, x, iters)) => {
                                     let ec = energy_clamped(mesh, &x);
                                     if k == translate {
@@ -407,15 +408,14 @@ fn main() {
                         }
                     }
                 }
-                (Err(e), _) | (_, Err(e)) => eprintln!("{name}: arap prepare failed: {e}"),
+                Err(e) => eprintln!("{name}: arap prepare failed: {e}"),
             }
         }
 
         // GLB encoding of the translate result (the Laplacian one).
         let asset = Asset::from_mesh(mesh.clone());
-        let x = lap
-            .solve(&layouts[translate].1, rest)
-            .map(|s| s.positions)
+        let x = solve_row(lap.as_mut(), &layouts[translate].1, rest, 1, 1)
+            .map(|(_, x, _)| x)
             .unwrap_or_else(|_| rest.clone());
         let (t_glb, glb) = timed(reps, || asset.export(&x, ExportFormat::Glb));
         let glb_kib = glb.map(|b| b.len() as f64 / 1024.0).unwrap_or(f64::NAN);

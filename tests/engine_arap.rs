@@ -9,7 +9,9 @@
 use std::sync::Arc;
 
 use deformd::deform::arap::Arap;
-use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weights};
+use deformd::deform::{
+    Constraints, Deformer, Layout, Method, Params, PreparedMethod, Solution, Weight, Weights,
+};
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -48,22 +50,35 @@ fn handles_to(
             .iter()
             .map(|&i| (i as u32, f(mesh.positions[i])))
             .collect(),
-        handle_weight: weight,
+        handle_weight: weight.map(|w| Weight::new(w).unwrap()),
         ..Default::default()
     }
 }
 
-fn arap_with(mesh: &TriMesh, iterations: usize, tolerance: f64) -> (Arap, Topology) {
+fn arap_on(mesh: &TriMesh) -> (Arap, Topology) {
     let topo = Topology::build(mesh);
-    (Arap::new(mesh, &topo, iterations, tolerance), topo)
+    (Arap::new(mesh, &topo), topo)
+}
+
+/// Prepare (factorizing when the key changed) and run at most `iterations`
+/// from `initial`.
+fn run(
+    arap: &mut Arap,
+    layout: &Layout,
+    initial: &[[f64; 3]],
+    iterations: usize,
+    tolerance: f64,
+) -> Solution {
+    arap.prepare(layout).unwrap();
+    arap.solve(layout, initial, iterations, tolerance).unwrap()
 }
 
 /// Rest positions with the known vertices on their targets (libigl's initial guess,
 /// which the numpy oracle uses).
 fn snapped(m: &TriMesh, layout: &Layout) -> Vec<[f64; 3]> {
     let mut pos = m.positions.clone();
-    for (p, &v) in layout.known.iter().enumerate() {
-        pos[v] = [0, 1, 2].map(|d| layout.known_values[(p, d)]);
+    for (p, &v) in layout.known().iter().enumerate() {
+        pos[v] = [0, 1, 2].map(|d| layout.known_values()[(p, d)]);
     }
     pos
 }
@@ -75,7 +90,7 @@ fn both(l: &[usize], r: &[usize]) -> Vec<usize> {
 #[test]
 fn zero_displacement_is_rest_with_zero_energy() {
     let (m, l, r) = strip();
-    let (mut arap, topo) = arap_with(&m, 10, 1e-4);
+    let (mut arap, topo) = arap_on(&m);
     let layout = Layout::resolve(
         &m.positions,
         &topo,
@@ -83,7 +98,7 @@ fn zero_displacement_is_rest_with_zero_energy() {
     )
     .unwrap();
     assert!(arap.prepare(&layout).unwrap());
-    let s = arap.solve(&layout, &m.positions).unwrap();
+    let s = arap.solve(&layout, &m.positions, 10, 1e-4).unwrap();
     assert!(max_err(&s.positions, &m.positions) < 1e-10 * diag(&m.positions));
     assert!(s.energy.unwrap() < 1e-20, "energy {:?}", s.energy);
 }
@@ -98,7 +113,7 @@ fn translation_is_exact_hard_and_soft() {
         .map(|p| [p[0] + t[0], p[1] + t[1], p[2] + t[2]])
         .collect();
     for weight in [None, Some(10.0)] {
-        let (mut arap, topo) = arap_with(&m, 10, 1e-4);
+        let (mut arap, topo) = arap_on(&m);
         let c = handles_to(
             &m,
             &both(&l, &r),
@@ -106,7 +121,7 @@ fn translation_is_exact_hard_and_soft() {
             weight,
         );
         let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
-        let s = arap.solve(&layout, &m.positions).unwrap();
+        let s = run(&mut arap, &layout, &m.positions, 10, 1e-4);
         let e = max_err(&s.positions, &moved);
         assert!(e < 1e-9 * diag(&m.positions), "{weight:?}: error {e}");
         assert!(
@@ -123,10 +138,10 @@ fn rigid_motion_is_a_fixed_point() {
     let r0 = ry(0.8);
     let t = [0.3, 1.0, -0.2];
     let rigid: Vec<[f64; 3]> = m.positions.iter().map(|&p| apply(&r0, t, p)).collect();
-    let (mut arap, topo) = arap_with(&m, 1, 0.0);
+    let (mut arap, topo) = arap_on(&m);
     let c = handles_to(&m, &both(&l, &r), |p| apply(&r0, t, p), None);
     let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
-    let s = arap.solve(&layout, &rigid).unwrap();
+    let s = run(&mut arap, &layout, &rigid, 1, 0.0);
     assert_eq!(s.iterations, 1);
     assert!(max_err(&s.positions, &rigid) < 1e-9 * diag(&m.positions));
     assert!(s.energy.unwrap() < 1e-18);
@@ -143,10 +158,11 @@ fn rigid_motion_is_reached_from_rest() {
     let rigid: Vec<[f64; 3]> = m.positions.iter().map(|&p| apply(&r0, t, p)).collect();
     let c = handles_to(&m, &both(&l, &r), |p| apply(&r0, t, p), None);
     let mut errors = Vec::new();
+    let (mut arap, topo) = arap_on(&m);
+    let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
     for iterations in [1, 20, 60, 200] {
-        let (mut arap, topo) = arap_with(&m, iterations, 0.0);
-        let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
-        let s = arap.solve(&layout, &m.positions).unwrap();
+        // One factorization serves every iteration count.
+        let s = run(&mut arap, &layout, &m.positions, iterations, 0.0);
         assert_eq!(s.iterations, iterations);
         errors.push(max_err(&s.positions, &rigid));
         if iterations >= 60 {
@@ -158,10 +174,7 @@ fn rigid_motion_is_reached_from_rest() {
                 0.0048440
             };
             let e = max_err(
-                &arap
-                    .solve(&layout, &snapped(&m, &layout))
-                    .unwrap()
-                    .positions,
+                &run(&mut arap, &layout, &snapped(&m, &layout), iterations, 0.0).positions,
                 &rigid,
             );
             assert!((e - oracle).abs() < 1e-6, "{iterations}: {e} vs {oracle}");
@@ -169,6 +182,7 @@ fn rigid_motion_is_reached_from_rest() {
     }
     assert!(errors.windows(2).all(|w| w[1] < w[0]), "{errors:?}");
     assert!(errors[3] < 1e-2 * diag(&m.positions), "{errors:?}");
+    assert_eq!(arap.system().factorizations(), 1);
 }
 
 /// The 90° bend of t3_arap.py: left end fixed, right end rotated and moved.
@@ -198,7 +212,7 @@ fn bend(m: &TriMesh, l: &[usize], r: &[usize]) -> Constraints {
 #[test]
 fn energy_never_increases_on_a_bend() {
     let (m, l, r) = strip();
-    let (mut arap, topo) = arap_with(&m, 40, 0.0);
+    let (mut arap, topo) = arap_on(&m);
     let layout = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
     arap.prepare(&layout).unwrap();
     // Low-level: record E after every local and every global step, from the
@@ -228,7 +242,7 @@ fn energy_never_increases_on_a_bend() {
     arap.local_step(&pos);
     energies.push(arap.energy_with(&pos, arap.rotations()));
     assert!(energies[80] <= energies[79] + 1e-12 * e0);
-    let s = arap.solve(&layout, &m.positions).unwrap();
+    let s = arap.solve(&layout, &m.positions, 40, 0.0).unwrap();
     let h = arap.energy_history().to_vec();
     assert_eq!(h.len(), 40);
     for k in 0..40 {
@@ -247,7 +261,7 @@ fn energy_never_increases_on_a_bend() {
     }
     let oracle_style = arap.energy_with(&pos, arap.rotations());
     assert!((oracle_style - 0.888799).abs() < 1e-5, "{oracle_style}");
-    let s = arap.solve(&layout, &snapped(&m, &layout)).unwrap();
+    let s = arap.solve(&layout, &snapped(&m, &layout), 40, 0.0).unwrap();
     let h = arap.energy_history();
     assert!(max_err(&s.positions, &pos) < 1e-12);
     assert!(h[39] <= oracle_style && h[39] > 0.99 * oracle_style);
@@ -257,9 +271,9 @@ fn energy_never_increases_on_a_bend() {
 #[test]
 fn tolerance_stops_early() {
     let (m, l, r) = strip();
-    let (mut arap, topo) = arap_with(&m, 500, 1e-3);
+    let (mut arap, topo) = arap_on(&m);
     let layout = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
-    let s = arap.solve(&layout, &m.positions).unwrap();
+    let s = run(&mut arap, &layout, &m.positions, 500, 1e-3);
     assert!(s.iterations > 1 && s.iterations < 500, "{}", s.iterations);
     let h = arap.energy_history();
     let k = h.len() - 1;
@@ -296,25 +310,25 @@ fn factorization_is_reused_for_new_targets() {
     // fresh method object started from that answer.
     let oc = first.deform(&a).unwrap();
     assert!(!oc.refactorized);
-    let (mut arap, topo) = arap_with(&m, 10, 0.0);
+    let (mut arap, topo) = arap_on(&m);
     let layout = Layout::resolve(&m.positions, &topo, &a).unwrap();
-    let s = arap.solve(&layout, &ob.solution.positions).unwrap();
+    let s = run(&mut arap, &layout, &ob.solution.positions, 10, 0.0);
     assert!(max_err(&oc.solution.positions, &s.positions) < 1e-12);
 }
 
 #[test]
 fn soft_handles_tend_to_hard_ones() {
     let (m, l, r) = strip();
-    let (mut arap, topo) = arap_with(&m, 10, 0.0);
+    let (mut arap, topo) = arap_on(&m);
     let hard = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
-    let xh = arap.solve(&hard, &m.positions).unwrap().positions;
+    let xh = run(&mut arap, &hard, &m.positions, 10, 0.0).positions;
     let mut errors = Vec::new();
     for w in [1e2, 1e4, 1e6] {
         let mut c = bend(&m, &l, &r);
-        c.handle_weight = Some(w);
+        c.handle_weight = Weight::new(w);
         let soft = Layout::resolve(&m.positions, &topo, &c).unwrap();
         assert!(arap.prepare(&soft).unwrap());
-        let xs = arap.solve(&soft, &m.positions).unwrap().positions;
+        let xs = arap.solve(&soft, &m.positions, 10, 0.0).unwrap().positions;
         errors.push(max_err(&xs, &xh));
     }
     assert!(errors[0] > errors[1] && errors[1] > errors[2], "{errors:?}");
@@ -363,8 +377,8 @@ fn uniform_weights_translate_exactly_and_descend() {
         None,
     );
     let layout = Layout::resolve(&m.positions, &topo, &c).unwrap();
-    let mut uni = Arap::with_weights(&m, &topo, Weights::Uniform, 10, 0.0);
-    let s = uni.solve(&layout, &m.positions).unwrap();
+    let mut uni = Arap::with_weights(&m, &topo, Weights::Uniform);
+    let s = run(&mut uni, &layout, &m.positions, 10, 0.0);
     let moved: Vec<[f64; 3]> = m
         .positions
         .iter()
@@ -373,13 +387,13 @@ fn uniform_weights_translate_exactly_and_descend() {
     assert!(max_err(&s.positions, &moved) < 1e-9 * diag(&m.positions));
 
     let layout = Layout::resolve(&m.positions, &topo, &bend(&m, &l, &r)).unwrap();
-    let mut uni = Arap::with_weights(&m, &topo, Weights::Uniform, 30, 0.0);
-    uni.solve(&layout, &m.positions).unwrap();
+    let mut uni = Arap::with_weights(&m, &topo, Weights::Uniform);
+    run(&mut uni, &layout, &m.positions, 30, 0.0);
     let h = uni.energy_history().to_vec();
     assert!(h.windows(2).all(|w| w[1] <= w[0] + 1e-12 * h[0]), "{h:?}");
-    let mut cot = Arap::with_weights(&m, &topo, Weights::Cotangent, 30, 0.0);
-    let sc = cot.solve(&layout, &m.positions).unwrap();
-    let su = uni.solve(&layout, &m.positions).unwrap();
+    let mut cot = Arap::with_weights(&m, &topo, Weights::Cotangent);
+    let sc = run(&mut cot, &layout, &m.positions, 30, 0.0);
+    let su = run(&mut uni, &layout, &m.positions, 30, 0.0);
     assert!(
         max_err(&sc.positions, &su.positions) > 1e-6,
         "the weights must matter"

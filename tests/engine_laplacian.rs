@@ -9,7 +9,8 @@ use std::sync::Arc;
 
 use deformd::deform::laplacian::Laplacian;
 use deformd::deform::{
-    Constraints, DeformError, Deformer, Layout, Method, Params, PreparedMethod, Weights,
+    ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, Layout, Method, Params,
+    PreparedMethod, Weight, Weights,
 };
 use deformd::mesh::{Topology, TriMesh};
 
@@ -64,7 +65,7 @@ fn hard(handles: Vec<(u32, [f64; 3])>) -> Constraints {
 fn soft(handles: Vec<(u32, [f64; 3])>, w: f64) -> Constraints {
     Constraints {
         handles,
-        handle_weight: Some(w),
+        handle_weight: Some(Weight::new(w).unwrap()),
         ..Constraints::default()
     }
 }
@@ -270,10 +271,10 @@ fn changed_soft_weights_refactorize_numerically_only() {
     );
     assert_eq!(lap.numeric_factorizations(), 3);
     assert_eq!(lap.factor_len(), len);
-    let x3 = lap.solve(&l3, &mesh.positions).unwrap();
+    let x3 = lap.solve(&l3, &mesh.positions, 1, 0.0).unwrap();
     let mut fresh = Laplacian::new(&mesh, &topo, Weights::Cotangent);
     fresh.prepare(&l3).unwrap();
-    let xf = fresh.solve(&l3, &mesh.positions).unwrap();
+    let xf = fresh.solve(&l3, &mesh.positions, 1, 0.0).unwrap();
     assert!(max_abs(&x3.positions, &xf.positions) < 1e-12);
     // A changed known set (hard handles) needs a new analysis.
     let l4 = Layout::resolve(&mesh.positions, &topo, &hard(targets)).unwrap();
@@ -347,9 +348,25 @@ fn bad_constraints_are_errors_not_nan() {
     let mesh = strip();
     let mut d = deformer(&mesh, Weights::Cotangent);
     let e = d.deform(&hard(vec![(10_000, [0.0; 3])])).unwrap_err();
-    assert!(matches!(e, DeformError::Constraint(_)));
-    let e = d.deform(&soft(vec![(0, [0.0; 3])], -1.0)).unwrap_err();
-    assert!(matches!(e, DeformError::Constraint(_)));
+    assert_eq!(
+        e,
+        DeformError::Constraint(ConstraintError::IndexOutOfRange {
+            part: ConstraintPart::Handle(0),
+            index: 10_000,
+            count: mesh.positions.len()
+        })
+    );
+    let e = d
+        .deform(&hard(vec![(0, [0.0; 3]), (1, [0.0, f64::NAN, 0.0])]))
+        .unwrap_err();
+    assert_eq!(
+        e,
+        DeformError::Constraint(ConstraintError::NonFiniteTarget { handle: 1 })
+    );
+    // A weight that is not a finite number > 0 cannot be expressed.
+    for w in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
+        assert_eq!(Weight::new(w), None, "{w}");
+    }
     // No constraint at all: the only component is held by nothing and stays at rest.
     let out = d.deform(&Constraints::default()).unwrap();
     assert_eq!(out.solution.positions, mesh.positions);

@@ -7,7 +7,9 @@
 use std::sync::Arc;
 
 use deformd::deform::lse::Lse;
-use deformd::deform::{Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weights};
+use deformd::deform::{
+    Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weight, Weights,
+};
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -42,12 +44,12 @@ fn solve(
             .iter()
             .map(|&i| (i as u32, f(m.positions[i])))
             .collect(),
-        handle_weight: weight,
+        handle_weight: weight.map(|w| Weight::new(w).unwrap()),
         ..Default::default()
     };
     let layout = Layout::resolve(&m.positions, topo, &c).unwrap();
     let refactorized = lse.prepare(&layout).unwrap();
-    let s = lse.solve(&layout, &m.positions).unwrap();
+    let s = lse.solve(&layout, &m.positions, 1, 0.0).unwrap();
     assert_eq!(s.iterations, 1);
     (s.positions, s.energy.unwrap(), refactorized)
 }

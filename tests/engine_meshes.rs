@@ -156,8 +156,9 @@ fn check_mesh(name: &str, methods: &[Method]) {
         for scenario in ["translate", "rotate45"] {
             let layout =
                 Layout::resolve(&case.mesh.positions, &topo, &case.constraints(scenario)).unwrap();
-            let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
-            arap.solve(&layout, &case.mesh.positions).unwrap();
+            let mut arap = Arap::new(&case.mesh, &topo);
+            arap.prepare(&layout).unwrap();
+            arap.solve(&layout, &case.mesh.positions, 10, 0.0).unwrap();
             let h = arap.energy_history();
             assert_eq!(h.len(), 10);
             for k in 1..h.len() {
@@ -217,11 +218,11 @@ fn bunny_arap_timing() {
         let mut energy = 0.0;
         for _ in 0..5 {
             let t0 = Instant::now();
-            let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
+            let mut arap = Arap::new(&case.mesh, &topo);
             let t1 = Instant::now();
             assert!(arap.prepare(&layout).unwrap());
             let t2 = Instant::now();
-            let s = arap.solve(&layout, &case.mesh.positions).unwrap();
+            let s = arap.solve(&layout, &case.mesh.positions, 10, 0.0).unwrap();
             let t3 = Instant::now();
             t_new = t_new.min((t1 - t0).as_secs_f64());
             t_prep = t_prep.min((t2 - t1).as_secs_f64());

@@ -113,7 +113,10 @@ fn a_handle_outside_the_roi_is_an_error() {
     assert_eq!(
         e,
         deformd::deform::DeformError::Constraint(
-            deformd::deform::ConstraintError::HandleOutsideRoi { index: low }
+            deformd::deform::ConstraintError::HandleOutsideRoi {
+                handle: c.handles.len() - 1,
+                index: low
+            }
         )
     );
     assert_eq!(d.positions(), &p[..], "nothing moved");

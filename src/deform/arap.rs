@@ -15,6 +15,11 @@
 //! coupling and the global matrix stays positive definite on every held
 //! component; this changes the energy by a relative ~1e-12.
 //!
+//! Stages, as CGAL's `Surface_mesh_deformation`: [`Arap::new`] precomputes
+//! the weights and the global matrix, [`PreparedMethod::prepare`] factorizes
+//! it for a constrained set, and [`PreparedMethod::solve`] takes the
+//! iteration count and tolerance (CGAL's `deform(iterations, tolerance)`).
+//!
 //! Iteration semantics: each iteration runs the local step (best rotations
 //! `R_i` for the *current* positions, [`rotations`](crate::deform::rotations))
 //! and then the global step (new positions for those rotations), libigl's
@@ -45,9 +50,10 @@
 //! other, rest edge vectors stored per directed edge, rayon over fixed vertex
 //! chunks for the local step, the right-hand side and the energy (per-chunk
 //! partial sums added in a fixed order, so results are deterministic), and
-//! every buffer allocated in `new`/`prepare` — the iteration loop allocates
-//! nothing. The right-hand side and the positions are #V by 3 row arrays
-//! that the solver reads and writes through strided views, without copies.
+//! every buffer allocated in `new`/`prepare` (the energy history when a
+//! solve starts) — the iteration loop allocates nothing. The right-hand
+//! side and the positions are #V by 3 row arrays that the solver reads and
+//! writes through strided views, without copies.
 
 use faer::sparse::Triplet;
 use faer::{MatMut, MatRef};
@@ -58,7 +64,7 @@ use crate::deform::operators::cotangent_weights;
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::rotations::{best_rotation, best_rotation_from, covariance};
 use crate::deform::solver::{sparse_from_triplets, FactorLayout, SparseMatrix};
-use crate::deform::{DeformError, Layout, PreparedMethod, Role, Solution, SolverError, Weights};
+use crate::deform::{DeformError, Layout, PreparedMethod, Solution, SolverError, Weights};
 use crate::mesh::{Topology, TriMesh};
 
 /// Vertices per rayon task in the local step, the right-hand side and the energy.
@@ -91,8 +97,6 @@ pub struct Arap {
     k: Result<SparseMatrix, SolverError>,
     /// `Σ w_ij |e_ij|²`, the scale of the energy.
     energy_scale: f64,
-    iterations: usize,
-    tolerance: f64,
     system: KeyedSystem,
     /// Soft set passed to the solver, (vertex, w/2) (see `prepare`).
     soft_half: Vec<(usize, f64)>,
@@ -113,9 +117,7 @@ impl std::fmt::Debug for Arap {
         f.debug_struct("Arap")
             .field("n", &self.n)
             .field("directed_edges", &self.nbr.len())
-            .field("iterations", &self.iterations)
-            .field("tolerance", &self.tolerance)
-            .field("prepared", &self.system.system().is_some())
+            .field("prepared", &self.system.quadratic().is_some())
             .finish()
     }
 }
@@ -224,24 +226,17 @@ fn energy_partials(
 impl Arap {
     /// Precompute the clamped cot weights per directed edge (CSR aligned
     /// with the topology's sorted one-rings; [`cotangent_weights`] with
-    /// clamping) and the global matrix `K = −L_clamped`.
-    /// `iterations` is the maximum number of local/global iterations (at
-    /// least 1 is run), `tolerance` the relative energy change that stops them.
-    pub fn new(mesh: &TriMesh, topology: &Topology, iterations: usize, tolerance: f64) -> Self {
-        Self::with_weights(mesh, topology, Weights::Cotangent, iterations, tolerance)
+    /// clamping) and the global matrix `K = −L_clamped` on the rest mesh
+    /// (#V by 3 positions). No factorization yet.
+    pub fn new(mesh: &TriMesh, topology: &Topology) -> Self {
+        Self::with_weights(mesh, topology, Weights::Cotangent)
     }
 
     /// As [`new`](Self::new), with `Weights::Uniform` giving every edge
     /// `w_ij = 1` (the umbrella-weighted ARAP energy: non-negative weights,
     /// so the descent guarantee holds; less faithful to the surface's metric
     /// on irregular meshes than the cotangent weights).
-    pub fn with_weights(
-        mesh: &TriMesh,
-        topology: &Topology,
-        weights: Weights,
-        iterations: usize,
-        tolerance: f64,
-    ) -> Self {
+    pub fn with_weights(mesh: &TriMesh, topology: &Topology, weights: Weights) -> Self {
         let n = mesh.positions.len();
         let rest = mesh.positions.clone();
         let mut offsets = Vec::with_capacity(n + 1);
@@ -314,15 +309,13 @@ impl Arap {
             half_sum,
             k,
             energy_scale,
-            iterations: iterations.max(1),
-            tolerance,
             // Solved at every iteration of every request: favour solve speed.
             system: KeyedSystem::new(FactorLayout::Simplicial),
             soft_half: Vec::new(),
             rotations: vec![Matrix3::identity(); n],
             rhs_rows: vec![[0.0; 3]; n],
             partial: vec![0.0; n.div_ceil(CHUNK)],
-            history: Vec::with_capacity(iterations.clamp(1, HISTORY_CAP)),
+            history: Vec::new(),
         }
     }
 
@@ -434,32 +427,12 @@ impl Arap {
         self.energy_with(positions, &rot)
     }
 
-    /// Soft term `Σ_s w_s ‖p'_s − t_s‖²` of the stored positions.
-    fn soft_energy(&self, layout: &Layout) -> f64 {
-        let mut e = 0.0;
-        for (s, &(v, w)) in layout.soft.iter().enumerate() {
-            if layout.roles.get(v) == Some(&Role::Soft) {
-                for (d, x) in self.pos[v].iter().enumerate() {
-                    let r = x - layout.soft_targets[(s, d)];
-                    e += w * r * r;
-                }
-            }
-        }
-        e
-    }
-
     /// Global step for the stored rotations: assemble
-    /// `b_i = Σ_j (w_ij/2)(R_i + R_j) e_ij` (#V by 3, ALGORITHMS.md §4.3) and
-    /// solve `K x = b` with the layout's constraints; the result replaces the
-    /// stored positions. `layout` must be the prepared one (it is prepared
-    /// here otherwise).
+    /// `b_i = Σ_j (w_ij/2)(R_i + R_j) e_ij` (#V by 3, docs/algorithms.md §4.3)
+    /// and solve `K x = b` with the layout's constraints; the result replaces
+    /// the stored positions. [`SolverError::NotPrepared`] unless `layout` is
+    /// the prepared one.
     pub fn global_step(&mut self, layout: &Layout) -> Result<&[[f64; 3]], DeformError> {
-        self.prepare(layout)?;
-        self.global_step_prepared(layout)?;
-        Ok(&self.pos)
-    }
-
-    fn global_step_prepared(&mut self, layout: &Layout) -> Result<(), DeformError> {
         let (offsets, nbr, edge, half, rot) = (
             &self.offsets,
             &self.nbr,
@@ -491,44 +464,58 @@ impl Arap {
                 }
             });
         let n = self.n;
-        self.system.system_mut()?.solve_into(
+        self.system.prepared_for(layout)?.solve_into(
             MatRef::from_row_major_slice(self.rhs_rows.as_flattened(), n, 3),
-            layout.known_values.as_ref(),
-            layout.soft_targets.as_ref(),
+            layout.known_values().as_ref(),
+            layout.soft_targets().as_ref(),
             MatMut::from_row_major_slice_mut(self.pos.as_flattened_mut(), n, 3),
         )?;
-        Ok(())
+        Ok(&self.pos)
     }
 }
 
 impl PreparedMethod for Arap {
+    fn vertex_count(&self) -> usize {
+        self.n
+    }
+
+    fn system(&self) -> &KeyedSystem {
+        &self.system
+    }
+
+    fn system_mut(&mut self) -> &mut KeyedSystem {
+        &mut self.system
+    }
+
     /// Factorize `K` restricted to the free vertices (hard handles and
     /// anchors eliminated, soft handles on the diagonal with weight `w/2`, so
     /// that the global step minimises `E + Σ_s w_s ‖p'_s − t_s‖²`: the ARAP
     /// energy is `4 (½ xᵀKx − xᵀb) + const` per coordinate).
-    fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
-        if self.system.matches(layout) {
-            return Ok(false);
-        }
-        if layout.roles.len() != self.n {
-            return Err(DeformError::Solver(SolverError::Construction(format!(
-                "the layout has {} vertices, the mesh {}",
-                layout.roles.len(),
-                self.n
-            ))));
-        }
+    fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
         self.soft_half.clear();
         self.soft_half
-            .extend(layout.soft.iter().map(|&(v, w)| (v, 0.5 * w)));
+            .extend(layout.soft().iter().map(|&(v, w)| (v, 0.5 * w)));
         let k = self.k.as_ref().map_err(Clone::clone)?;
         self.system
-            .rebuild(layout.key(), k, &layout.known, &self.soft_half)?;
-        Ok(true)
+            .rebuild(layout, k, layout.known(), &self.soft_half)?;
+        Ok(())
     }
 
-    fn solve(&mut self, layout: &Layout, initial: &[[f64; 3]]) -> Result<Solution, DeformError> {
-        self.prepare(layout)?;
+    /// At most `iterations` (at least 1) local/global iterations from
+    /// `initial` (see the module documentation for the stopping rule).
+    fn solve(
+        &mut self,
+        layout: &Layout,
+        initial: &[[f64; 3]],
+        iterations: usize,
+        tolerance: f64,
+    ) -> Result<Solution, DeformError> {
+        if !self.system.fits(layout) {
+            return Err(SolverError::NotPrepared.into());
+        }
+        let iterations = iterations.max(1);
         self.history.clear();
+        self.history.reserve(iterations.min(HISTORY_CAP));
         // Start from `initial` as given (see the module documentation).
         if initial.len() == self.n && initial.iter().all(|p| p.iter().all(|x| x.is_finite())) {
             self.pos.copy_from_slice(initial);
@@ -548,10 +535,10 @@ impl PreparedMethod for Arap {
             &mut self.rotations,
             &mut self.partial,
         );
-        self.global_step_prepared(layout)?;
+        self.global_step(layout)?;
         let mut prev = f64::INFINITY;
-        let mut done = self.iterations;
-        for it in 1..=self.iterations {
+        let mut done = iterations;
+        for it in 1..=iterations {
             // E_it = min_R E(x_it, R) = E(x_it, R_{it+1}), from the local step
             // that starts iteration it + 1 (also run after the last one, so
             // the stored rotations always fit the returned positions).
@@ -563,39 +550,23 @@ impl PreparedMethod for Arap {
                 &mut self.rotations,
                 &mut self.partial,
             );
-            let e = self.partial.iter().sum::<f64>() + self.soft_energy(layout);
+            let e = self.partial.iter().sum::<f64>() + layout.soft_energy(&self.pos);
             if !e.is_finite() {
                 return Err(DeformError::Solver(SolverError::NonFinite));
             }
-            if self.history.len() < self.history.capacity() {
+            if self.history.len() < HISTORY_CAP {
                 self.history.push(e);
             }
             let converged = e <= negligible
-                || (it > 1 && (e - prev).abs() / e.max(f64::MIN_POSITIVE) < self.tolerance);
-            if it == self.iterations || converged {
+                || (it > 1 && (e - prev).abs() / e.max(f64::MIN_POSITIVE) < tolerance);
+            if it == iterations || converged {
                 done = it;
                 break;
             }
             prev = e;
-            self.global_step_prepared(layout)?;
+            self.global_step(layout)?;
         }
-        let energy = self.history.last().copied();
-        Ok(Solution {
-            positions: self.pos.clone(),
-            energy,
-            iterations: done,
-        })
-    }
-
-    fn set_factor_limit(&mut self, bytes: usize) {
-        self.system.set_factor_limit(bytes);
-    }
-
-    fn factor_bytes(&self) -> usize {
-        self.system.bytes()
-    }
-
-    fn factor_len(&self) -> usize {
-        self.system.factor_len()
+        let energy = self.history.last().copied().unwrap_or(f64::NAN);
+        Ok(Solution::new(self.pos.clone(), energy, done))
     }
 }

@@ -3,20 +3,42 @@
 //!
 //! - *anchors* stay at their rest positions;
 //! - *handles* go to target positions, hard (exact, eliminated) by default or
-//!   soft (a diagonal weight) when a weight is given;
+//!   soft (a diagonal weight) when a [`Weight`] is given;
 //! - a *region of interest*: vertices outside it are fixed at rest and drop out
 //!   of the system (a handle outside it is an error).
 //!
+//! [`Layout::resolve`] is the one place where constraints are checked (index
+//! ranges, finite targets, handles inside the ROI); its errors name the entry
+//! at fault by its position in [`Constraints`]. A weight is valid by
+//! construction ([`Weight::new`]).
+//!
 //! Policy for parts with nothing to hold them: a connected component that has no
 //! anchor, no handle and no vertex outside the ROI would make the system
-//! singular (translation null space, ALGORITHMS.md §1.4). Such a component
+//! singular (translation null space, docs/algorithms.md §1.4). Such a component
 //! **stays at rest**: all its vertices are treated as anchors. Unreferenced
 //! vertices never move, for the same reason.
+
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use faer::Mat;
 use thiserror::Error;
 
 use crate::mesh::Topology;
+
+/// A soft-handle weight: a finite number `> 0`.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct Weight(f64);
+
+impl Weight {
+    /// `Some` for a finite `w > 0`, `None` otherwise (NaN, ±∞, 0, negative).
+    pub fn new(w: f64) -> Option<Weight> {
+        (w.is_finite() && w > 0.0).then_some(Weight(w))
+    }
+
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
 
 /// What the caller asks for, in solver vertex indices.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -25,23 +47,56 @@ pub struct Constraints {
     pub anchors: Vec<u32>,
     /// (vertex, target position). A vertex listed twice takes the last target.
     pub handles: Vec<(u32, [f64; 3])>,
-    /// `None`: hard handles. `Some(w)`: soft handles with weight `w > 0`.
-    pub handle_weight: Option<f64>,
+    /// `None`: hard handles. `Some(w)`: soft handles with weight `w`.
+    pub handle_weight: Option<Weight>,
     /// `None`: every vertex may move. `Some(set)`: only these may.
     pub roi: Option<Vec<u32>>,
 }
 
-/// Why constraints were refused.
+/// An entry of [`Constraints`]: its list and its position in that list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConstraintPart {
+    /// `anchors[k]`.
+    Anchor(usize),
+    /// `roi[k]`.
+    Roi(usize),
+    /// `handles[k]`.
+    Handle(usize),
+}
+
+impl std::fmt::Display for ConstraintPart {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ConstraintPart::Anchor(k) => write!(f, "anchor {k}"),
+            ConstraintPart::Roi(k) => write!(f, "roi entry {k}"),
+            ConstraintPart::Handle(k) => write!(f, "handle {k}"),
+        }
+    }
+}
+
+/// Why constraints were refused; each names the entry at fault.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ConstraintError {
-    #[error("vertex index {index} is out of range (the mesh has {count} vertices)")]
-    IndexOutOfRange { index: u32, count: usize },
-    #[error("handle target {index} is not finite")]
-    NonFiniteTarget { index: usize },
-    #[error("the handle weight must be a finite number > 0")]
-    BadWeight,
-    #[error("handle vertex {index} is outside the region of interest")]
-    HandleOutsideRoi { index: u32 },
+    #[error("{part}: vertex index {index} is out of range (the mesh has {count} vertices)")]
+    IndexOutOfRange {
+        part: ConstraintPart,
+        index: u32,
+        count: usize,
+    },
+    #[error("handle {handle}: the target is not finite")]
+    NonFiniteTarget { handle: usize },
+    #[error("handle {handle}: vertex {index} is outside the region of interest")]
+    HandleOutsideRoi { handle: usize, index: u32 },
+}
+
+/// The first entry of `list` that is not a vertex index below `count`, as
+/// (position in `list`, index). The range check [`Layout::resolve`] applies to
+/// anchors and ROI, for callers that check such a list on its own.
+pub fn check_indices(list: &[u32], count: usize) -> Result<(), (usize, u32)> {
+    match list.iter().position(|&i| i as usize >= count) {
+        Some(k) => Err((k, list[k])),
+        None => Ok(()),
+    }
 }
 
 /// Role of each vertex in the system.
@@ -57,60 +112,73 @@ pub enum Role {
     Soft,
 }
 
-/// Constraints resolved per vertex.
-///
-/// `known` (sorted) and `soft` decide the system matrix; `known_values` and
-/// `soft_targets` only the right-hand side. Two layouts with equal
-/// [`key`](Layout::key) share one factorization.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layout {
-    pub roles: Vec<Role>,
-    /// Sorted vertices with prescribed positions (rest or hard target).
-    pub known: Vec<usize>,
-    /// #K by 3 positions of `known`.
-    pub known_values: Mat<f64>,
-    /// (vertex, weight) of the soft handles, sorted by vertex.
-    pub soft: Vec<(usize, f64)>,
-    /// #S by 3 targets of `soft`.
-    pub soft_targets: Mat<f64>,
-    /// Number of components that were fixed at rest because nothing held them.
-    pub components_at_rest: usize,
-}
-
-/// What decides the factorization: the known set and the soft weights.
+/// What decides the factorization: the vertex count, the known set and the
+/// soft weights. Weights are finite and positive ([`Weight`]), so `==` on
+/// them is exact equality.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LayoutKey {
-    pub known: Vec<usize>,
-    pub soft: Vec<(usize, u64)>,
+    vertices: usize,
+    /// Sorted vertices with prescribed positions (rest or hard target).
+    known: Vec<usize>,
+    /// (vertex, weight) of the soft handles, sorted by vertex.
+    soft: Vec<(usize, f64)>,
+}
+
+/// Source of [`Layout::stamp`]s: every factorization takes a new number.
+static STAMPS: AtomicU64 = AtomicU64::new(1);
+
+/// A number no factorization has had before (never 0).
+pub(crate) fn new_stamp() -> u64 {
+    STAMPS.fetch_add(1, Ordering::Relaxed)
+}
+
+/// Constraints resolved per vertex.
+///
+/// The [`key`](Layout::key) (known set and soft weights) decides the system
+/// matrix and is built once, here; `known_values` and `soft_targets` only
+/// enter the right-hand side. Two layouts with equal keys share one
+/// factorization. Fields are read through accessors so that the key always
+/// describes the layout.
+#[derive(Debug, Clone)]
+pub struct Layout {
+    roles: Vec<Role>,
+    key: LayoutKey,
+    /// #K by 3 positions of `key.known`.
+    known_values: Mat<f64>,
+    /// #S by 3 targets of `key.soft`.
+    soft_targets: Mat<f64>,
+    components_at_rest: usize,
+    /// The factorization (see [`new_stamp`]) this layout was found to fit
+    /// when it was resolved by a `Deformer`; 0 when unknown.
+    stamp: u64,
 }
 
 impl Layout {
     /// Resolve `c` on a mesh with `rest` positions (#V by 3) and `topology`.
+    ///
+    /// Errors: an anchor, ROI or handle index `>= #V`, a non-finite handle
+    /// target, a handle outside the ROI; each names its entry.
     pub fn resolve(
         rest: &[[f64; 3]],
         topology: &Topology,
         c: &Constraints,
     ) -> Result<Layout, ConstraintError> {
         let n = rest.len();
-        let check = |i: u32| {
-            if (i as usize) < n {
-                Ok(i as usize)
-            } else {
-                Err(ConstraintError::IndexOutOfRange { index: i, count: n })
+        let out_of_range = |part: fn(usize) -> ConstraintPart| {
+            move |(k, index)| ConstraintError::IndexOutOfRange {
+                part: part(k),
+                index,
+                count: n,
             }
         };
-        if let Some(w) = c.handle_weight {
-            if !(w.is_finite() && w > 0.0) {
-                return Err(ConstraintError::BadWeight);
-            }
-        }
         let mut roles = vec![Role::Free; n];
         let mut target = vec![[0.0; 3]; n];
         let mut inside_roi = None;
         if let Some(roi) = &c.roi {
+            check_indices(roi, n).map_err(out_of_range(ConstraintPart::Roi))?;
             let mut inside = vec![false; n];
             for &i in roi {
-                inside[check(i)?] = true;
+                inside[i as usize] = true;
             }
             for (r, &ins) in roles.iter_mut().zip(&inside) {
                 if !ins {
@@ -119,8 +187,9 @@ impl Layout {
             }
             inside_roi = Some(inside);
         }
+        check_indices(&c.anchors, n).map_err(out_of_range(ConstraintPart::Anchor))?;
         for &a in &c.anchors {
-            roles[check(a)?] = Role::Rest;
+            roles[a as usize] = Role::Rest;
         }
         let handle_role = if c.handle_weight.is_some() {
             Role::Soft
@@ -128,15 +197,23 @@ impl Layout {
             Role::Hard
         };
         for (h, &(v, t)) in c.handles.iter().enumerate() {
-            let v = check(v)?;
-            if inside_roi.as_ref().is_some_and(|inside| !inside[v]) {
-                return Err(ConstraintError::HandleOutsideRoi { index: v as u32 });
+            if v as usize >= n {
+                return Err(out_of_range(ConstraintPart::Handle)((h, v)));
+            }
+            if inside_roi
+                .as_ref()
+                .is_some_and(|inside| !inside[v as usize])
+            {
+                return Err(ConstraintError::HandleOutsideRoi {
+                    handle: h,
+                    index: v,
+                });
             }
             if t.iter().any(|x| !x.is_finite()) {
-                return Err(ConstraintError::NonFiniteTarget { index: h });
+                return Err(ConstraintError::NonFiniteTarget { handle: h });
             }
-            roles[v] = handle_role;
-            target[v] = t;
+            roles[v as usize] = handle_role;
+            target[v as usize] = t;
         }
         // Unreferenced vertices and components with nothing holding them stay at rest.
         let ncomp = topology.component_count();
@@ -157,12 +234,13 @@ impl Layout {
         }
         let components_at_rest = (0..ncomp).filter(|&k| !held[k]).count();
 
+        let weight = c.handle_weight.map_or(1.0, Weight::get);
         let mut known = Vec::new();
         let mut soft = Vec::new();
         for (v, r) in roles.iter().enumerate() {
             match r {
                 Role::Rest | Role::Hard => known.push(v),
-                Role::Soft => soft.push((v, c.handle_weight.unwrap_or(1.0))),
+                Role::Soft => soft.push((v, weight)),
                 Role::Free => {}
             }
         }
@@ -177,66 +255,242 @@ impl Layout {
         let soft_targets = Mat::from_fn(soft.len(), 3, |i, d| target[soft[i].0][d]);
         Ok(Layout {
             roles,
-            known,
+            key: LayoutKey {
+                vertices: n,
+                known,
+                soft,
+            },
             known_values,
-            soft,
             soft_targets,
             components_at_rest,
+            stamp: 0,
         })
     }
 
     /// The part of the layout that decides the system matrix.
-    pub fn key(&self) -> LayoutKey {
-        LayoutKey {
-            known: self.known.clone(),
-            soft: self.soft.iter().map(|&(v, w)| (v, w.to_bits())).collect(),
-        }
+    pub fn key(&self) -> &LayoutKey {
+        &self.key
     }
 
-    /// Whether `key` is this layout's key, without building it.
-    pub fn has_key(&self, key: &LayoutKey) -> bool {
-        key.known == self.known
-            && key.soft.len() == self.soft.len()
-            && key
-                .soft
-                .iter()
-                .zip(&self.soft)
-                .all(|(a, b)| a.0 == b.0 && a.1 == b.1.to_bits())
+    /// #V roles, one per vertex.
+    pub fn roles(&self) -> &[Role] {
+        &self.roles
+    }
+
+    /// Number of vertices (#V) the layout was resolved for.
+    pub fn vertex_count(&self) -> usize {
+        self.key.vertices
+    }
+
+    /// Sorted vertices with prescribed positions (#K: rest or hard target).
+    pub fn known(&self) -> &[usize] {
+        &self.key.known
+    }
+
+    /// #K by 3 positions of [`known`](Self::known).
+    pub fn known_values(&self) -> &Mat<f64> {
+        &self.known_values
+    }
+
+    /// (vertex, weight) of the #S soft handles, sorted by vertex.
+    pub fn soft(&self) -> &[(usize, f64)] {
+        &self.key.soft
+    }
+
+    /// #S by 3 targets of [`soft`](Self::soft).
+    pub fn soft_targets(&self) -> &Mat<f64> {
+        &self.soft_targets
+    }
+
+    /// Number of components that were fixed at rest because nothing held them.
+    pub fn components_at_rest(&self) -> usize {
+        self.components_at_rest
+    }
+
+    pub(crate) fn stamp(&self) -> u64 {
+        self.stamp
+    }
+
+    pub(crate) fn set_stamp(&mut self, stamp: u64) {
+        self.stamp = stamp;
     }
 
     /// The position each constrained vertex must reach: (vertex, target) for
     /// hard and soft handles and for vertices held at rest.
     pub fn prescribed(&self) -> impl Iterator<Item = (usize, [f64; 3])> + '_ {
-        let k = self.known.iter().enumerate().map(|(i, &v)| {
-            (
-                v,
-                [
-                    self.known_values[(i, 0)],
-                    self.known_values[(i, 1)],
-                    self.known_values[(i, 2)],
-                ],
-            )
-        });
-        let s = self.soft.iter().enumerate().map(|(i, &(v, _))| {
-            (
-                v,
-                [
-                    self.soft_targets[(i, 0)],
-                    self.soft_targets[(i, 1)],
-                    self.soft_targets[(i, 2)],
-                ],
-            )
-        });
-        k.chain(s)
+        let row = |m: &Mat<f64>, i: usize| [m[(i, 0)], m[(i, 1)], m[(i, 2)]];
+        let known = self.key.known.iter().enumerate();
+        let soft = self.key.soft.iter().enumerate();
+        known
+            .map(move |(i, &v)| (v, row(&self.known_values, i)))
+            .chain(soft.map(move |(i, &(v, _))| (v, row(&self.soft_targets, i))))
     }
 
-    /// Largest distance between a constrained vertex and its target.
+    /// Largest distance between a constrained vertex and its target, for #V
+    /// by 3 `positions` (+∞ when `positions` is shorter than the layout).
     pub fn max_error(&self, positions: &[[f64; 3]]) -> f64 {
         self.prescribed()
-            .map(|(v, t)| {
-                let p = positions[v];
-                ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+            .map(|(v, t)| match positions.get(v) {
+                Some(p) => {
+                    ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+                }
+                None => f64::INFINITY,
             })
             .fold(0.0, f64::max)
+    }
+
+    /// The soft term `Σ_s w_s ‖p_s − t_s‖²` of #V by 3 `positions`
+    /// (docs/algorithms.md §1.4), which every method adds to its energy (+∞
+    /// when `positions` is shorter than the layout).
+    pub fn soft_energy(&self, positions: &[[f64; 3]]) -> f64 {
+        let mut e = 0.0;
+        for (s, &(v, w)) in self.key.soft.iter().enumerate() {
+            let Some(p) = positions.get(v) else {
+                return f64::INFINITY;
+            };
+            for (d, x) in p.iter().enumerate() {
+                let r = x - self.soft_targets[(s, d)];
+                e += w * r * r;
+            }
+        }
+        e
+    }
+}
+
+/// Layouts are equal when they resolve to the same roles, key and values
+/// (whatever factorization they were last found to fit).
+impl PartialEq for Layout {
+    fn eq(&self, other: &Layout) -> bool {
+        self.roles == other.roles
+            && self.key == other.key
+            && self.known_values == other.known_values
+            && self.soft_targets == other.soft_targets
+            && self.components_at_rest == other.components_at_rest
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::TriMesh;
+
+    /// A unit square of two triangles (vertices 0-3) and a separate triangle (4-6).
+    fn two_parts() -> (Vec<[f64; 3]>, Topology) {
+        let positions = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [5.0, 0.0, 0.0],
+            [6.0, 0.0, 0.0],
+            [5.0, 1.0, 0.0],
+        ];
+        let mesh = TriMesh::new(positions.clone(), vec![[0, 1, 2], [0, 2, 3], [4, 5, 6]]).unwrap();
+        let topology = Topology::build(&mesh);
+        (positions, topology)
+    }
+
+    #[test]
+    fn a_weight_is_a_finite_positive_number() {
+        assert_eq!(Weight::new(2.5).map(Weight::get), Some(2.5));
+        assert!(Weight::new(f64::MIN_POSITIVE).is_some());
+        for w in [0.0, -0.0, -1.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(Weight::new(w), None, "{w}");
+        }
+    }
+
+    #[test]
+    fn check_indices_names_the_first_bad_entry() {
+        assert_eq!(check_indices(&[0, 3, 6], 7), Ok(()));
+        assert_eq!(check_indices(&[], 0), Ok(()));
+        assert_eq!(check_indices(&[1, 7, 9], 7), Err((1, 7)));
+        assert_eq!(check_indices(&[0], 0), Err((0, 0)));
+    }
+
+    #[test]
+    fn errors_name_the_entry_at_fault() {
+        let (rest, topo) = two_parts();
+        let resolve = |c: &Constraints| Layout::resolve(&rest, &topo, c).unwrap_err();
+        let range = |part, index| ConstraintError::IndexOutOfRange {
+            part,
+            index,
+            count: 7,
+        };
+        let c = Constraints {
+            anchors: vec![0, 1, 9],
+            ..Default::default()
+        };
+        assert_eq!(resolve(&c), range(ConstraintPart::Anchor(2), 9));
+        let c = Constraints {
+            roi: Some(vec![7, 0]),
+            ..Default::default()
+        };
+        assert_eq!(resolve(&c), range(ConstraintPart::Roi(0), 7));
+        let c = Constraints {
+            handles: vec![(1, [0.0; 3]), (2, [0.0; 3]), (100, [0.0; 3])],
+            ..Default::default()
+        };
+        assert_eq!(resolve(&c), range(ConstraintPart::Handle(2), 100));
+        let c = Constraints {
+            handles: vec![(1, [0.0; 3]), (2, [0.0, f64::INFINITY, 0.0])],
+            ..Default::default()
+        };
+        assert_eq!(resolve(&c), ConstraintError::NonFiniteTarget { handle: 1 });
+        let c = Constraints {
+            handles: vec![(1, [0.0; 3]), (5, [0.0; 3])],
+            roi: Some(vec![0, 1, 2, 3]),
+            ..Default::default()
+        };
+        assert_eq!(
+            resolve(&c),
+            ConstraintError::HandleOutsideRoi {
+                handle: 1,
+                index: 5
+            }
+        );
+        let msg = range(ConstraintPart::Roi(4), 8).to_string();
+        assert!(msg.starts_with("roi entry 4: vertex index 8"), "{msg}");
+    }
+
+    #[test]
+    fn resolution_assigns_roles_and_the_key_ignores_targets() {
+        let (rest, topo) = two_parts();
+        let c = Constraints {
+            anchors: vec![0],
+            handles: vec![(2, [1.0, 1.0, 3.0]), (2, [1.0, 1.0, 2.0])],
+            ..Default::default()
+        };
+        let l = Layout::resolve(&rest, &topo, &c).unwrap();
+        // Vertex 2 takes its last target; the triangle 4-6 is held by nothing.
+        use Role::*;
+        assert_eq!(l.roles(), &[Rest, Free, Hard, Free, Rest, Rest, Rest]);
+        assert_eq!(l.known(), &[0, 2, 4, 5, 6]);
+        assert_eq!(l.components_at_rest(), 1);
+        assert_eq!(l.vertex_count(), 7);
+        assert_eq!(l.known_values()[(1, 2)], 2.0);
+        assert_eq!(l.max_error(&rest), 2.0);
+        assert_eq!(l.soft_energy(&rest), 0.0);
+
+        // New targets, same constrained set: same key.
+        let mut moved = c.clone();
+        moved.handles = vec![(2, [0.0, 0.0, 0.0])];
+        let m = Layout::resolve(&rest, &topo, &moved).unwrap();
+        assert_eq!(m.key(), l.key());
+        assert_ne!(m, l);
+
+        // Soft handles: the weight is part of the key; the soft term is Σ w |p − t|².
+        let soft = |w| {
+            let mut s = c.clone();
+            s.handle_weight = Weight::new(w);
+            Layout::resolve(&rest, &topo, &s).unwrap()
+        };
+        let (s2, s3) = (soft(2.0), soft(3.0));
+        assert_eq!(s2.soft(), &[(2, 2.0)]);
+        assert_eq!(s2.known(), &[0, 4, 5, 6]);
+        assert_ne!(s2.key(), s3.key());
+        assert_eq!(s2.key(), soft(2.0).key());
+        assert_eq!(s2.soft_energy(&rest), 2.0 * 4.0);
+        assert_eq!(s2.soft_energy(&rest[..2]), f64::INFINITY);
+        assert_eq!(s2.max_error(&rest[..2]), f64::INFINITY);
     }
 }

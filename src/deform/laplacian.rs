@@ -72,6 +72,8 @@ pub struct Laplacian {
     /// Vertices with a zero Laplacian column (no energy).
     energyless: Vec<bool>,
     system: KeyedSystem,
+    /// O(#constrained), left out of `factor_bytes` (which thus equals the
+    /// limit check).
     mapping: Option<Mapping>,
     /// #V by 3 solve output and residual buffers.
     x: Mat<f64>,
@@ -158,8 +160,8 @@ impl Laplacian {
     }
 
     /// The prepared system, if any.
-    pub fn system(&self) -> Option<&FixedQuadratic> {
-        self.system.system()
+    pub fn quadratic(&self) -> Option<&FixedQuadratic> {
+        self.system.quadratic()
     }
 
     /// How many symbolic analyses (new eliminated sets) were done so far.
@@ -187,20 +189,30 @@ impl Laplacian {
 }
 
 impl PreparedMethod for Laplacian {
-    fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
-        if self.system.matches(layout) {
-            return Ok(false);
-        }
+    fn vertex_count(&self) -> usize {
+        self.rest.len()
+    }
+
+    fn system(&self) -> &KeyedSystem {
+        &self.system
+    }
+
+    fn system_mut(&mut self) -> &mut KeyedSystem {
+        &mut self.system
+    }
+
+    fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
         let n = self.rest.len();
+        let (lknown, lsoft) = (layout.known(), layout.soft());
         // Eliminated set: the layout's known vertices plus energy-less ones.
-        let mut known = Vec::with_capacity(layout.known.len());
-        let mut sources = Vec::with_capacity(layout.known.len());
-        let mut soft = Vec::with_capacity(layout.soft.len());
-        let mut soft_rows = Vec::with_capacity(layout.soft.len());
+        let mut known = Vec::with_capacity(lknown.len());
+        let mut sources = Vec::with_capacity(lknown.len());
+        let mut soft = Vec::with_capacity(lsoft.len());
+        let mut soft_rows = Vec::with_capacity(lsoft.len());
         let (mut kp, mut sp) = (0, 0);
         for v in 0..n {
-            let in_known = layout.known.get(kp) == Some(&v);
-            let in_soft = layout.soft.get(sp).map(|s| s.0) == Some(v);
+            let in_known = lknown.get(kp) == Some(&v);
+            let in_soft = lsoft.get(sp).map(|s| s.0) == Some(v);
             if in_known {
                 known.push(v);
                 sources.push(Source::Known(kp));
@@ -212,41 +224,47 @@ impl PreparedMethod for Laplacian {
                     Source::Rest(v)
                 });
             } else if in_soft {
-                soft.push(layout.soft[sp]);
+                soft.push(lsoft[sp]);
                 soft_rows.push(sp);
             }
             kp += usize::from(in_known);
             sp += usize::from(in_soft);
         }
         self.mapping = None;
-        self.system.rebuild(layout.key(), &self.q, &known, &soft)?;
+        self.system.rebuild(layout, &self.q, &known, &soft)?;
         self.mapping = Some(Mapping {
             known_buf: Mat::zeros(known.len(), 3),
             soft_buf: Mat::zeros(soft_rows.len(), 3),
             sources,
             soft_rows,
         });
-        Ok(true)
+        Ok(())
     }
 
-    fn solve(&mut self, layout: &Layout, _initial: &[[f64; 3]]) -> Result<Solution, DeformError> {
-        self.prepare(layout)?;
-        let system = self.system.system_mut()?;
-        let Some(p) = self.mapping.as_mut() else {
-            return Err(SolverError::Construction("the system was not prepared".into()).into());
-        };
+    /// One back-substitution; `initial`, `iterations` and `tolerance` are not
+    /// used (the energy is quadratic).
+    fn solve(
+        &mut self,
+        layout: &Layout,
+        _initial: &[[f64; 3]],
+        _iterations: usize,
+        _tolerance: f64,
+    ) -> Result<Solution, DeformError> {
+        let system = self.system.prepared_for(layout)?;
+        let p = self.mapping.as_mut().ok_or(SolverError::NotPrepared)?;
+        let (known_values, soft_targets) = (layout.known_values(), layout.soft_targets());
         for (row, src) in p.sources.iter().enumerate() {
             for d in 0..3 {
                 p.known_buf[(row, d)] = match *src {
-                    Source::Known(k) => layout.known_values[(k, d)],
-                    Source::Soft(s) => layout.soft_targets[(s, d)],
+                    Source::Known(k) => known_values[(k, d)],
+                    Source::Soft(s) => soft_targets[(s, d)],
                     Source::Rest(v) => self.rest[v][d],
                 };
             }
         }
         for (row, &s) in p.soft_rows.iter().enumerate() {
             for d in 0..3 {
-                p.soft_buf[(row, d)] = layout.soft_targets[(s, d)];
+                p.soft_buf[(row, d)] = soft_targets[(s, d)];
             }
         }
         system.solve_into(
@@ -256,34 +274,10 @@ impl PreparedMethod for Laplacian {
             self.x.as_mut(),
         )?;
         // E = ‖Lx − δ‖² + w Σ |x_s − t_s|² (the soft term as LSE and ARAP report it).
-        let mut energy = self.energy();
-        for (s, &(v, w)) in layout.soft.iter().enumerate() {
-            for d in 0..3 {
-                let r = self.x[(v, d)] - layout.soft_targets[(s, d)];
-                energy += w * r * r;
-            }
-        }
+        let distortion = self.energy();
         let positions = (0..self.x.nrows())
             .map(|i| [self.x[(i, 0)], self.x[(i, 1)], self.x[(i, 2)]])
             .collect();
-        Ok(Solution {
-            positions,
-            energy: energy.is_finite().then_some(energy),
-            iterations: 1,
-        })
-    }
-
-    fn set_factor_limit(&mut self, bytes: usize) {
-        self.system.set_factor_limit(bytes);
-    }
-
-    /// The prepared system as the memory budget counts it (the per-layout
-    /// maps are O(#constrained) and left out, so this equals the limit check).
-    fn factor_bytes(&self) -> usize {
-        self.system.bytes()
-    }
-
-    fn factor_len(&self) -> usize {
-        self.system.factor_len()
+        Ok(Solution::linear(layout, positions, distortion))
     }
 }

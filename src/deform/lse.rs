@@ -81,7 +81,7 @@ impl std::fmt::Debug for Lse {
         f.debug_struct("Lse")
             .field("n", &self.n)
             .field("weights", &self.weights)
-            .field("prepared", &self.system.system().is_some())
+            .field("prepared", &self.system.quadratic().is_some())
             .finish()
     }
 }
@@ -290,39 +290,50 @@ impl Lse {
 }
 
 impl PreparedMethod for Lse {
-    fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
-        if self.system.matches(layout) {
-            return Ok(false);
-        }
+    fn vertex_count(&self) -> usize {
+        self.n
+    }
+
+    fn system(&self) -> &KeyedSystem {
+        &self.system
+    }
+
+    fn system_mut(&mut self) -> &mut KeyedSystem {
+        &mut self.system
+    }
+
+    fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
         let op = self.op.as_ref().map_err(Clone::clone)?;
-        if layout.roles.len() != self.n {
-            return Err(DeformError::Solver(SolverError::Construction(format!(
-                "the layout has {} vertices, the mesh {}",
-                layout.roles.len(),
-                self.n
-            ))));
-        }
         let n = self.n;
         self.soft3.clear();
         for d in 0..3 {
             self.soft3
-                .extend(layout.soft.iter().map(|&(v, w)| (d * n + v, w)));
+                .extend(layout.soft().iter().map(|&(v, w)| (d * n + v, w)));
         }
         self.known3.clear();
         for d in 0..3 {
-            self.known3.extend(layout.known.iter().map(|&v| d * n + v));
+            self.known3
+                .extend(layout.known().iter().map(|&v| d * n + v));
         }
         self.system
-            .rebuild(layout.key(), &op.q, &self.known3, &self.soft3)?;
-        Ok(true)
+            .rebuild(layout, &op.q, &self.known3, &self.soft3)?;
+        Ok(())
     }
 
-    /// One linear solve; `initial` is not used (the energy is quadratic).
-    fn solve(&mut self, layout: &Layout, _initial: &[[f64; 3]]) -> Result<Solution, DeformError> {
-        self.prepare(layout)?;
+    /// One linear solve; `initial`, `iterations` and `tolerance` are not used
+    /// (the energy is quadratic).
+    fn solve(
+        &mut self,
+        layout: &Layout,
+        _initial: &[[f64; 3]],
+        _iterations: usize,
+        _tolerance: f64,
+    ) -> Result<Solution, DeformError> {
+        let system = self.system.prepared_for(layout)?;
         let n = self.n;
-        let nk = layout.known.len();
-        let ns = layout.soft.len();
+        let (known_values, soft_targets) = (layout.known_values(), layout.soft_targets());
+        let nk = known_values.nrows();
+        let ns = soft_targets.nrows();
         if self.known_vals.nrows() != 3 * nk {
             self.known_vals = Mat::zeros(3 * nk, 1);
         }
@@ -331,13 +342,13 @@ impl PreparedMethod for Lse {
         }
         for d in 0..3 {
             for p in 0..nk {
-                self.known_vals[(d * nk + p, 0)] = layout.known_values[(p, d)];
+                self.known_vals[(d * nk + p, 0)] = known_values[(p, d)];
             }
             for s in 0..ns {
-                self.soft_vals[(d * ns + s, 0)] = layout.soft_targets[(s, d)];
+                self.soft_vals[(d * ns + s, 0)] = soft_targets[(s, d)];
             }
         }
-        self.system.system_mut()?.solve_into(
+        system.solve_into(
             self.b.as_ref(),
             self.known_vals.as_ref(),
             self.soft_vals.as_ref(),
@@ -346,29 +357,7 @@ impl PreparedMethod for Lse {
         let positions: Vec<[f64; 3]> = (0..n)
             .map(|v| [0, 1, 2].map(|d| self.sol[(d * n + v, 0)]))
             .collect();
-        let mut energy = self.distortion(&positions);
-        for (s, &(v, w)) in layout.soft.iter().enumerate() {
-            for (d, x) in positions[v].iter().enumerate() {
-                let r = x - layout.soft_targets[(s, d)];
-                energy += w * r * r;
-            }
-        }
-        Ok(Solution {
-            positions,
-            energy: energy.is_finite().then_some(energy),
-            iterations: 1,
-        })
-    }
-
-    fn set_factor_limit(&mut self, bytes: usize) {
-        self.system.set_factor_limit(bytes);
-    }
-
-    fn factor_bytes(&self) -> usize {
-        self.system.bytes()
-    }
-
-    fn factor_len(&self) -> usize {
-        self.system.factor_len()
+        let distortion = self.distortion(&positions);
+        Ok(Solution::linear(layout, positions, distortion))
     }
 }

@@ -1,18 +1,35 @@
 //! The deformation engine: operators, the factorize-once solver, constraints
 //! and one file per method. Plain Rust: no tokio, no HTTP.
 //!
-//! The object API follows CGAL's `Surface_mesh_deformation`: a [`Deformer`] is
-//! built once on a rest mesh (operators are precomputed), constraints (ROI,
-//! anchors, handles) are resolved into a [`Layout`], and
-//! [`Deformer::deform`] prepares the system (factorizing only when the
-//! constrained set or a weight changed) and solves.
+//! The object API follows CGAL's `Surface_mesh_deformation` in three stages:
 //!
-//! Methods (ALGORITHMS.md §2-4):
+//! 1. **precompute** — [`Deformer::new`] builds the method's operators on the
+//!    rest mesh (Laplacians, `LᵀL`, LSE's similarity fits, ARAP's clamped
+//!    cotangent matrix); nothing depends on constraints yet;
+//! 2. **preprocess** — [`Deformer::layout`] resolves [`Constraints`] (ROI,
+//!    anchors, handles) into a [`Layout`], checking them and computing once
+//!    the [`LayoutKey`] (known set and soft weights) that decides the system
+//!    matrix; [`Deformer::preprocess`] factorizes only when that key differs
+//!    from the prepared one. [`Deformer::needs_factorization`] tells in
+//!    advance, so a caller can take a memory budget only then;
+//! 3. **deform** — [`Deformer::deform_prepared`]`(layout, iterations,
+//!    tolerance)` solves for the layout's targets, starting iterative methods
+//!    from the current positions: CGAL's `deform(iterations, tolerance)`.
+//!    Iterations and tolerance are arguments of the solve; [`Params`] holds
+//!    the defaults [`Deformer::deform`] uses.
+//!
+//! [`Deformer::deform`] runs all three for a set of constraints. A method is a
+//! [`PreparedMethod`]: its operators plus a [`KeyedSystem`] that holds the
+//! factorization, the key it was made for and the memory limit.
+//!
+//! Methods (docs/algorithms.md §2-5):
 //! - [`laplacian`]: naive Laplacian editing, uniform or cotangent weights;
 //! - [`lse`]: Laplacian surface editing with linearised similarity transforms
 //!   (Sorkine et al. 2004), a coupled 3n×3n system;
 //! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa
-//!   2007), with the rotation fitting of its local step in [`rotations`].
+//!   2007), with the rotation fitting of its local step in [`rotations`];
+//! - a deformation-gradient method for sketch fitting (Sumner & Popović 2004,
+//!   §5) is to join them as `gradient`, on the same trait and `KeyedSystem`.
 
 pub mod arap;
 pub mod constraints;
@@ -28,7 +45,10 @@ use std::time::Instant;
 
 use thiserror::Error;
 
-pub use constraints::{ConstraintError, Constraints, Layout, LayoutKey, Role};
+pub use constraints::{
+    check_indices, ConstraintError, ConstraintPart, Constraints, Layout, LayoutKey, Role, Weight,
+};
+pub use prepared::KeyedSystem;
 pub use solver::SolverError;
 
 use crate::mesh::{Topology, TriMesh};
@@ -48,7 +68,8 @@ pub enum Weights {
     Uniform,
 }
 
-/// Method parameters.
+/// Method parameters: the method and weights the operators are built with,
+/// and the default iterations and tolerance of [`Deformer::deform`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Params {
     pub method: Method,
@@ -85,37 +106,101 @@ pub struct Solution {
     /// #V by 3 deformed positions.
     pub positions: Vec<[f64; 3]>,
     /// The method's energy at the solution (ARAP: the ARAP energy; linear
-    /// methods: their quadratic energy), when defined.
+    /// methods: their quadratic energy), soft term included, when finite.
     pub energy: Option<f64>,
     /// Iterations run (1 for the linear methods).
     pub iterations: usize,
 }
 
-/// A method with its precomputed operators and, once prepared, its factorized system.
+impl Solution {
+    /// A solution whose energy is reported when finite.
+    pub fn new(positions: Vec<[f64; 3]>, energy: f64, iterations: usize) -> Solution {
+        Solution {
+            positions,
+            energy: energy.is_finite().then_some(energy),
+            iterations,
+        }
+    }
+
+    /// A linear method's answer: one iteration, energy `distortion` plus the
+    /// layout's soft term ([`Layout::soft_energy`]).
+    pub fn linear(layout: &Layout, positions: Vec<[f64; 3]>, distortion: f64) -> Solution {
+        let energy = distortion + layout.soft_energy(&positions);
+        Solution::new(positions, energy, 1)
+    }
+}
+
+/// A method with its precomputed operators and, once prepared, its factorized
+/// system (a [`KeyedSystem`]).
 ///
-/// `prepare` must be called with a layout before `solve` is called with a
-/// layout of the same [`Layout::key`].
+/// [`prepare`](Self::prepare) must be called with a layout before
+/// [`solve`](Self::solve) is called with a layout of the same
+/// [`Layout::key`]; `solve` never factorizes.
 pub trait PreparedMethod: Send {
+    /// Number of vertices (#V) of the rest mesh.
+    fn vertex_count(&self) -> usize;
+
+    /// The factorized system and its bookkeeping.
+    fn system(&self) -> &KeyedSystem;
+
+    fn system_mut(&mut self) -> &mut KeyedSystem;
+
+    /// Build and factorize the system for `layout` (through
+    /// [`KeyedSystem::rebuild`]). Called by [`prepare`](Self::prepare) when
+    /// the system does not fit the layout.
+    fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError>;
+
+    /// Solve the prepared system for the layout's targets. `initial` (#V by
+    /// 3) is the starting point of iterative methods (the previous solution
+    /// or the rest mesh); they run at most `iterations` (at least 1) and stop
+    /// when the relative energy change falls below `tolerance`. Linear
+    /// methods ignore all three. [`SolverError::NotPrepared`] unless the
+    /// system was prepared for this layout's key.
+    fn solve(
+        &mut self,
+        layout: &Layout,
+        initial: &[[f64; 3]],
+        iterations: usize,
+        tolerance: f64,
+    ) -> Result<Solution, DeformError>;
+
     /// Make the system match `layout`. Returns `true` when it (re)factorized,
     /// `false` when the current factorization already fits (same key).
-    fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError>;
-
-    /// Solve for the layout's targets. `initial` (#V by 3) is the starting
-    /// point of iterative methods (the previous solution or the rest mesh).
-    fn solve(&mut self, layout: &Layout, initial: &[[f64; 3]]) -> Result<Solution, DeformError>;
+    fn prepare(&mut self, layout: &Layout) -> Result<bool, DeformError> {
+        if self.system().fits(layout) {
+            return Ok(false);
+        }
+        if layout.vertex_count() != self.vertex_count() {
+            return Err(SolverError::Shape(format!(
+                "the layout has {} vertices, the mesh {}",
+                layout.vertex_count(),
+                self.vertex_count()
+            ))
+            .into());
+        }
+        self.factorize(layout)?;
+        Ok(true)
+    }
 
     /// Bytes held by the factorization and the prepared system.
-    fn factor_bytes(&self) -> usize;
+    fn factor_bytes(&self) -> usize {
+        self.system().bytes()
+    }
 
     /// Refuse later factorizations whose factor values exceed `bytes`
     /// ([`SolverError::TooLarge`], detected before allocating them).
-    fn set_factor_limit(&mut self, bytes: usize);
+    fn set_factor_limit(&mut self, bytes: usize) {
+        self.system_mut().set_factor_limit(bytes);
+    }
 
     /// Stored values of the factor (nnz(L) for a simplicial factor), 0 before `prepare`.
-    fn factor_len(&self) -> usize;
+    fn factor_len(&self) -> usize {
+        self.system().factor_len()
+    }
 }
 
-/// Build the method object for `params` on a rest mesh.
+/// Build the method object for `params` on a rest mesh (operators only; the
+/// iterations and tolerance of `params` are solve arguments).
 pub fn build_method(
     mesh: &TriMesh,
     topology: &Topology,
@@ -124,23 +209,19 @@ pub fn build_method(
     match params.method {
         Method::Laplacian => Box::new(laplacian::Laplacian::new(mesh, topology, params.weights)),
         Method::Lse => Box::new(lse::Lse::new(mesh, topology, params.weights)),
-        Method::Arap => Box::new(arap::Arap::with_weights(
-            mesh,
-            topology,
-            params.weights,
-            params.iterations,
-            params.tolerance,
-        )),
+        Method::Arap => Box::new(arap::Arap::with_weights(mesh, topology, params.weights)),
     }
 }
 
-/// What one [`Deformer::deform`] call did.
+/// What one deformation did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
     pub solution: Solution,
     /// Largest distance between a constrained vertex and its target.
     pub max_constraint_error: f64,
-    /// Whether this call factorized.
+    /// Whether a factorization was made for this deformation: by the
+    /// [`Deformer::preprocess`] since the previous deformation (which
+    /// [`Deformer::deform`] runs itself).
     pub refactorized: bool,
     /// Seconds spent factorizing (0 when not refactorized).
     pub factorize_s: f64,
@@ -155,6 +236,9 @@ pub struct Deformer {
     params: Params,
     method: Box<dyn PreparedMethod>,
     current: Vec<[f64; 3]>,
+    /// Seconds of the factorization made by `preprocess` since the last
+    /// deformation, if one was made.
+    factorized_s: Option<f64>,
 }
 
 impl Deformer {
@@ -168,6 +252,7 @@ impl Deformer {
             params,
             method,
             current,
+            factorized_s: None,
         }
     }
 
@@ -184,39 +269,94 @@ impl Deformer {
         &self.current
     }
 
-    /// Resolve constraints against this mesh.
+    /// Resolve and check constraints against this mesh ([`Layout::resolve`]).
+    /// The layout is compared once with the current factorization and
+    /// remembers whether it fits, so the calls below need no comparison.
     pub fn layout(&self, c: &Constraints) -> Result<Layout, DeformError> {
-        Ok(Layout::resolve(&self.mesh.positions, &self.topology, c)?)
+        let mut layout = Layout::resolve(&self.mesh.positions, &self.topology, c)?;
+        let system = self.method.system();
+        if system.fits(&layout) {
+            layout.set_stamp(system.stamp());
+        }
+        Ok(layout)
     }
 
-    /// Prepare (factorizing only if the layout's key changed) and solve,
-    /// starting iterative methods from the current positions. On error the
-    /// current positions are unchanged.
-    pub fn deform(&mut self, c: &Constraints) -> Result<Outcome, DeformError> {
-        let layout = self.layout(c)?;
-        self.deform_layout(&layout)
+    /// Whether [`preprocess`](Self::preprocess) would factorize for `layout`
+    /// (its key differs from the prepared one, or nothing is prepared).
+    pub fn needs_factorization(&self, layout: &Layout) -> bool {
+        !self.method.system().fits(layout)
     }
 
-    /// [`deform`](Self::deform) for an already resolved layout.
-    pub fn deform_layout(&mut self, layout: &Layout) -> Result<Outcome, DeformError> {
+    /// Factorize for `layout` if it needs it (CGAL's `preprocess`); returns
+    /// whether it factorized. A failed factorization leaves nothing prepared.
+    pub fn preprocess(&mut self, layout: &Layout) -> Result<bool, DeformError> {
         let t0 = Instant::now();
-        let refactorized = self.method.prepare(layout)?;
-        let t1 = Instant::now();
-        let solution = self.method.solve(layout, &self.current)?;
-        let t2 = Instant::now();
+        let result = self.method.prepare(layout);
+        match result {
+            Ok(true) => self.factorized_s = Some(t0.elapsed().as_secs_f64()),
+            Ok(false) => {}
+            Err(_) => self.factorized_s = None,
+        }
+        result
+    }
+
+    /// Solve the prepared system for `layout`'s targets (CGAL's
+    /// `deform(iterations, tolerance)`), starting iterative methods from the
+    /// current positions, which become the solution.
+    /// [`SolverError::NotPrepared`] unless [`preprocess`](Self::preprocess)
+    /// was called with a layout of the same key. On error the current
+    /// positions are unchanged.
+    pub fn deform_prepared(
+        &mut self,
+        layout: &Layout,
+        iterations: usize,
+        tolerance: f64,
+    ) -> Result<Outcome, DeformError> {
+        let factorize_s = self.factorized_s.take();
+        let t0 = Instant::now();
+        let solution = match self
+            .method
+            .solve(layout, &self.current, iterations, tolerance)
+        {
+            Ok(s) => s,
+            Err(e) => {
+                if e == DeformError::Solver(SolverError::NotPrepared) {
+                    // Nothing was solved: the factorization is still to report.
+                    self.factorized_s = factorize_s;
+                }
+                return Err(e);
+            }
+        };
+        let solve_s = t0.elapsed().as_secs_f64();
         let max_constraint_error = layout.max_error(&solution.positions);
         self.current.clone_from(&solution.positions);
         Ok(Outcome {
             solution,
             max_constraint_error,
-            refactorized,
-            factorize_s: if refactorized {
-                (t1 - t0).as_secs_f64()
-            } else {
-                0.0
-            },
-            solve_s: (t2 - t1).as_secs_f64(),
+            refactorized: factorize_s.is_some(),
+            factorize_s: factorize_s.unwrap_or(0.0),
+            solve_s,
         })
+    }
+
+    /// [`preprocess`](Self::preprocess) and
+    /// [`deform_prepared`](Self::deform_prepared) with the iterations and
+    /// tolerance of [`Params`].
+    pub fn deform_layout(&mut self, layout: &Layout) -> Result<Outcome, DeformError> {
+        self.preprocess(layout)?;
+        let Params {
+            iterations,
+            tolerance,
+            ..
+        } = self.params;
+        self.deform_prepared(layout, iterations, tolerance)
+    }
+
+    /// Resolve `c`, factorize if needed and solve with the iterations and
+    /// tolerance of [`Params`]. On error the current positions are unchanged.
+    pub fn deform(&mut self, c: &Constraints) -> Result<Outcome, DeformError> {
+        let layout = self.layout(c)?;
+        self.deform_layout(&layout)
     }
 
     /// Continue from `positions` (#V by 3, e.g. a solution acknowledged
@@ -249,6 +389,7 @@ impl Deformer {
         self.method.factor_bytes()
     }
 
+    /// Stored values of the factor, 0 before the first factorization.
     pub fn factor_len(&self) -> usize {
         self.method.factor_len()
     }

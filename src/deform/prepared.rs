@@ -1,15 +1,26 @@
 //! The "factorize once" bookkeeping every method shares: a [`FixedQuadratic`]
-//! kept together with the [`LayoutKey`] it was prepared for.
+//! kept together with the [`LayoutKey`] it was prepared for, and the memory
+//! limit later factorizations must respect.
 //!
-//! A method asks [`KeyedSystem::matches`] first (no allocation: a handle move
-//! with the same constrained set and weights does nothing here), and otherwise
-//! calls [`KeyedSystem::rebuild`] with its own eliminated and soft unknowns
-//! (vertex indices for n×n methods, `d·n + v` for the 3n×3n LSE system). A
-//! rebuild whose eliminated set is unchanged only refactorizes numerically on
-//! the kept symbolic analysis (soft weights live on the diagonal).
+//! [`KeyedSystem::fits`] is the one place where a layout is compared with the
+//! prepared system: a stamp check when the layout was resolved against this
+//! factorization (`Deformer::layout` stamps it), otherwise one key comparison
+//! (no allocation either way). When it does not fit, the method calls
+//! [`KeyedSystem::rebuild`] with its own eliminated and soft unknowns (vertex
+//! indices for n×n methods, `d·n + v` for the 3n×3n LSE system). A rebuild
+//! whose eliminated set is unchanged only refactorizes numerically on the kept
+//! symbolic analysis (soft weights live on the diagonal).
 
-use crate::deform::constraints::{Layout, LayoutKey};
+use crate::deform::constraints::{new_stamp, Layout, LayoutKey};
 use crate::deform::solver::{FactorLayout, FixedQuadratic, SolverError, SparseMatrix};
+
+/// A factorized system, the key it answers for and its stamp.
+#[derive(Debug)]
+struct Prepared {
+    key: LayoutKey,
+    stamp: u64,
+    system: FixedQuadratic,
+}
 
 /// A prepared system and the layout key it answers for.
 #[derive(Debug, Default)]
@@ -17,7 +28,7 @@ pub struct KeyedSystem {
     layout: FactorLayout,
     /// Largest factor (bytes of values) a rebuild may create.
     max_factor_bytes: Option<usize>,
-    prepared: Option<(LayoutKey, FixedQuadratic)>,
+    prepared: Option<Prepared>,
     analyses: usize,
     factorizations: usize,
 }
@@ -37,30 +48,36 @@ impl KeyedSystem {
         self.max_factor_bytes = Some(bytes);
     }
 
-    /// Whether the system was prepared for exactly `layout`'s key.
-    pub fn matches(&self, layout: &Layout) -> bool {
-        self.prepared
-            .as_ref()
-            .is_some_and(|(key, _)| layout.has_key(key))
+    /// Whether the system is prepared for `layout`'s key: O(1) for a layout
+    /// stamped with the current factorization, one key comparison otherwise.
+    pub fn fits(&self, layout: &Layout) -> bool {
+        self.prepared.as_ref().is_some_and(|p| {
+            (layout.stamp() != 0 && layout.stamp() == p.stamp) || p.key == *layout.key()
+        })
     }
 
-    /// Prepare for `key` with `known` (sorted) eliminated unknowns and `soft`
-    /// diagonal weights of `q`. Reuses the symbolic analysis when `known` is
-    /// the one already factorized. On error nothing stays prepared.
+    /// A number identifying the current factorization (0 when none): a
+    /// layout carrying it fits without a key comparison.
+    pub fn stamp(&self) -> u64 {
+        self.prepared.as_ref().map_or(0, |p| p.stamp)
+    }
+
+    /// Prepare for `layout` with `known` (sorted) eliminated unknowns and
+    /// `soft` diagonal weights of `q`. Reuses the symbolic analysis when
+    /// `known` is the one already factorized. On error nothing stays prepared.
     pub fn rebuild(
         &mut self,
-        key: LayoutKey,
+        layout: &Layout,
         q: &SparseMatrix,
         known: &[usize],
         soft: &[(usize, f64)],
     ) -> Result<(), SolverError> {
-        let previous = self.prepared.take();
-        let fq = match previous {
-            Some((_, mut fq)) if fq.known() == known => {
-                fq.set_soft(soft)?;
-                fq
+        let system = match self.prepared.take() {
+            Some(Prepared { mut system, .. }) if system.known() == known => {
+                system.set_soft(soft)?;
+                system
             }
-            _ => {
+            previous => {
                 drop(previous);
                 self.analyses += 1;
                 let limit = self.max_factor_bytes.unwrap_or(usize::MAX);
@@ -68,21 +85,29 @@ impl KeyedSystem {
             }
         };
         self.factorizations += 1;
-        self.prepared = Some((key, fq));
+        self.prepared = Some(Prepared {
+            key: layout.key().clone(),
+            stamp: new_stamp(),
+            system,
+        });
         Ok(())
     }
 
     /// The prepared system, if any.
-    pub fn system(&self) -> Option<&FixedQuadratic> {
-        self.prepared.as_ref().map(|(_, fq)| fq)
+    pub fn quadratic(&self) -> Option<&FixedQuadratic> {
+        self.prepared.as_ref().map(|p| &p.system)
     }
 
-    /// The prepared system for solving, or an error if none is prepared.
-    pub fn system_mut(&mut self) -> Result<&mut FixedQuadratic, SolverError> {
+    /// The prepared system for solving `layout`, or
+    /// [`SolverError::NotPrepared`] when it was not prepared for its key.
+    pub fn prepared_for(&mut self, layout: &Layout) -> Result<&mut FixedQuadratic, SolverError> {
+        if !self.fits(layout) {
+            return Err(SolverError::NotPrepared);
+        }
         self.prepared
             .as_mut()
-            .map(|(_, fq)| fq)
-            .ok_or_else(|| SolverError::Construction("the system was not prepared".into()))
+            .map(|p| &mut p.system)
+            .ok_or(SolverError::NotPrepared)
     }
 
     /// Symbolic analyses so far (each new eliminated set).
@@ -95,11 +120,13 @@ impl KeyedSystem {
         self.factorizations
     }
 
+    /// Bytes of the prepared system as the memory limit counts them.
     pub fn bytes(&self) -> usize {
-        self.system().map_or(0, FixedQuadratic::bytes)
+        self.quadratic().map_or(0, FixedQuadratic::bytes)
     }
 
+    /// Stored values of the factor (nnz(L) for a simplicial factor), 0 before a rebuild.
     pub fn factor_len(&self) -> usize {
-        self.system().map_or(0, FixedQuadratic::factor_len)
+        self.quadratic().map_or(0, FixedQuadratic::factor_len)
     }
 }

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::Error;
-use crate::deform::{Constraints, Method, Weights};
+use crate::deform::{Constraints, Method, Weight, Weights};
 use crate::mesh::trimesh::storable;
 
 /// A set of solver vertices (API.md "selector").
@@ -318,7 +318,7 @@ pub fn constraints(
             .iter()
             .flat_map(|h| h.vertices.iter().copied().zip(h.targets.iter().copied()))
             .collect(),
-        handle_weight: weight,
+        handle_weight: weight.and_then(Weight::new),
         roi: roi.map(|r| r.to_vec()),
     }
 }

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
-use crate::deform::{DeformError, Deformer, LayoutKey, Method, Params, SolverError};
+use crate::deform::{DeformError, Deformer, Method, Params, SolverError};
 use crate::mesh::trimesh::storable;
 
 use super::encode::{encode_session, Encoding, SolveFigures};
@@ -24,18 +24,16 @@ pub struct Snapshot {
     pub positions: Arc<Vec<[f64; 3]>>,
 }
 
-/// The engine side of a session: deformer + the layout key it was last
-/// prepared for (to know *before* solving whether a factorization is coming).
+/// The engine side of a session: the deformer, which knows *before* solving
+/// whether a factorization is coming ([`Deformer::needs_factorization`]).
 pub struct Live {
     pub deformer: Deformer,
-    pub key: Option<LayoutKey>,
 }
 
 impl Live {
     pub fn new(template: &Template, params: Params) -> Live {
         Live {
             deformer: Deformer::new(template.mesh.clone(), template.topology.clone(), params),
-            key: None,
         }
     }
 }
@@ -151,11 +149,10 @@ pub fn account(used: &AtomicU64, mine: &AtomicUsize, bytes: usize) {
 fn solve_within_budget(
     live: &mut Live,
     layout: &crate::deform::Layout,
-    key: LayoutKey,
     budget: &FactorBudget,
     method: Method,
 ) -> Result<crate::deform::Outcome, Error> {
-    if live.key.as_ref() == Some(&key) {
+    if !live.deformer.needs_factorization(layout) {
         return live
             .deformer
             .deform_layout(layout)
@@ -169,14 +166,10 @@ fn solve_within_budget(
     // Checked after the symbolic analysis, before the factor is allocated.
     live.deformer
         .set_factor_limit(usize::try_from(available).unwrap_or(usize::MAX));
-    live.key = None;
     let outcome = live.deformer.deform_layout(layout);
     budget.account(live.deformer.factor_bytes());
     match outcome {
-        Ok(o) => {
-            live.key = Some(key);
-            Ok(o)
-        }
+        Ok(o) => Ok(o),
         Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
             Err(if needed as u64 <= budget.total {
                 Error::FactorBudget
@@ -235,8 +228,7 @@ pub fn compute_handles(
         Ok(l) => l,
         Err(e) => return (Some(live), Err(deform_error(e, params.method))),
     };
-    let key = layout.key();
-    let outcome = match solve_within_budget(&mut live, &layout, key, budget, params.method) {
+    let outcome = match solve_within_budget(&mut live, &layout, budget, params.method) {
         Ok(o) => o,
         Err(e) => return (Some(live), Err(e)),
     };
