@@ -23,10 +23,10 @@
 //! Constraints: hard handles and vertices held at rest are eliminated in 3n
 //! space (all three coordinate unknowns of the vertex are known); a soft
 //! handle puts its weight on the diagonal of its three coordinate unknowns.
-//! [`FixedQuadratic`] minimises `½ xᵀQx + ½ Σ w (x_s − t_s)²`, which is `½E`,
-//! so the soft weight multiplies the squared distance in `E` directly (the
-//! same convention as the naive Laplacian). The reported energy is `E` at the
-//! solution.
+//! [`FixedQuadratic`](crate::deform::solver::FixedQuadratic) minimises
+//! `½ xᵀQx + ½ Σ w (x_s − t_s)²`, which is `½E`, so the soft weight
+//! multiplies the squared distance in `E` directly (the same convention as
+//! the naive Laplacian). The reported energy is `E` at the solution.
 //!
 //! Properties (§3.6): translations, uniform scalings and linearised
 //! similarities of all handles are reproduced exactly; true rotations to
