@@ -169,8 +169,9 @@ fn check_mesh(name: &str, methods: &[Method]) {
         for (scenario, reused) in ["translate", "rotate45"].into_iter().zip(&arap_positions) {
             let layout =
                 Layout::resolve(&case.mesh.positions, &topo, &case.constraints(scenario)).unwrap();
-            let mut arap = Arap::new(&case.mesh, &topo, 10, 0.0);
-            let s = arap.solve(&layout, &case.mesh.positions).unwrap();
+            let mut arap = Arap::new(&case.mesh, &topo);
+            arap.prepare(&layout).unwrap();
+            let s = arap.solve(&layout, &case.mesh.positions, 10, 0.0).unwrap();
             assert!(
                 &s.positions == reused,
                 "{name} {scenario}: a fresh ARAP solve differs from the Deformer's"
