@@ -24,7 +24,9 @@
 pub mod api;
 pub mod config;
 pub mod deform;
+pub mod media;
 pub mod mesh;
+mod names;
 pub mod session;
 pub mod sketch;
 

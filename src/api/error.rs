@@ -8,8 +8,9 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
+use crate::media;
 use crate::mesh::io::ImportError;
-use crate::session::Error;
+use crate::session::{Error, HandlePart, Location, SelectorPart};
 
 /// Prefix of every problem `type`.
 pub const PROBLEM_BASE: &str = "https://deformd.dev/problems/";
@@ -158,7 +159,7 @@ impl IntoResponse for ApiError {
         let h = res.headers_mut();
         h.insert(
             header::CONTENT_TYPE,
-            HeaderValue::from_static("application/problem+json"),
+            HeaderValue::from_static(media::PROBLEM_JSON),
         );
         if let Some(s) = self.retry_after {
             h.insert(header::RETRY_AFTER, HeaderValue::from(s));
@@ -178,37 +179,35 @@ pub fn from_service(e: Error, retry: u64) -> ApiError {
     use StatusCode as S;
     let detail = e.to_string();
     match e {
-        Error::TemplateNotFound { field, .. } => {
+        Error::TemplateNotFound { at, .. } => {
             let mut a = ApiError::new(S::NOT_FOUND, "template-not-found", detail);
-            a.field = field;
+            a.field = at.map(pointer);
             a
         }
         Error::SessionNotFound { .. } => ApiError::new(S::NOT_FOUND, "session-not-found", detail),
         Error::BuiltinTemplate { .. } => ApiError::new(S::FORBIDDEN, "builtin-template", detail),
         Error::Conflict {
-            kind, field, index, ..
+            kind, at, index, ..
         } => {
             let mut a = ApiError::new(S::CONFLICT, kind, detail);
-            a.field = field;
+            a.field = at.map(pointer);
             a.index = index;
             a
         }
         Error::StaleRevision { .. } => {
             ApiError::new(S::PRECONDITION_FAILED, "stale-revision", detail).field("If-Match")
         }
-        Error::Invalid { kind, field, .. } => {
+        Error::Invalid { kind, at, .. } => {
             let mut a = ApiError::new(S::UNPROCESSABLE_ENTITY, kind, detail);
-            a.field = field;
+            a.field = at.map(pointer);
             a
         }
-        Error::IndexOutOfRange { index, field, .. } => {
-            ApiError::invalid("index-out-of-range", detail, field).index(index)
+        Error::IndexOutOfRange { index, at, .. } => {
+            ApiError::invalid("index-out-of-range", detail, pointer(at)).index(index)
         }
         Error::Import(i) => from_import(i),
-        Error::NotImplemented { field, .. } => {
-            let mut a = ApiError::new(S::NOT_IMPLEMENTED, "not-implemented", detail);
-            a.field = field;
-            a
+        Error::NotImplemented { .. } => {
+            ApiError::new(S::NOT_IMPLEMENTED, "not-implemented", detail)
         }
         Error::TooManySessions { .. } => {
             ApiError::new(S::TOO_MANY_REQUESTS, "too-many-sessions", detail).retry_after(retry)
@@ -217,10 +216,12 @@ pub fn from_service(e: Error, retry: u64) -> ApiError {
             ApiError::new(S::SERVICE_UNAVAILABLE, "factor-budget", detail).retry_after(retry)
         }
         Error::TooLargeForMethod { .. } => {
-            ApiError::new(S::PAYLOAD_TOO_LARGE, "mesh-too-large", detail).field("/method")
+            ApiError::new(S::PAYLOAD_TOO_LARGE, "mesh-too-large", detail)
+                .field(pointer(Location::Method))
         }
-        Error::FactorTooLarge { .. } => {
-            ApiError::new(S::PAYLOAD_TOO_LARGE, "factorization-too-large", detail).field("/handles")
+        Error::FactorTooLarge { at, .. } => {
+            ApiError::new(S::PAYLOAD_TOO_LARGE, "factorization-too-large", detail)
+                .field(pointer(at))
         }
         Error::Busy => ApiError::new(S::SERVICE_UNAVAILABLE, "busy", detail).retry_after(retry),
         Error::Timeout => {
@@ -231,6 +232,34 @@ pub fn from_service(e: Error, retry: u64) -> ApiError {
         }
         Error::Storage(_) => ApiError::new(S::INTERNAL_SERVER_ERROR, "storage", detail),
         Error::Internal(_) => ApiError::internal(detail),
+    }
+}
+
+/// The JSON pointer of a request part, in the bodies of docs/http.md.
+pub fn pointer(at: Location) -> String {
+    fn selector(base: &str, part: SelectorPart) -> String {
+        match part {
+            SelectorPart::Vertices => format!("{base}/vertices"),
+            SelectorPart::Vertex(j) => format!("{base}/vertices/{j}"),
+            SelectorPart::Sphere => format!("{base}/sphere"),
+            SelectorPart::Box => format!("{base}/box"),
+        }
+    }
+    match at {
+        Location::Template => "/template".into(),
+        Location::Method => "/method".into(),
+        Location::Anchors(p) => selector("/anchors", p),
+        Location::Roi(p) => selector("/roi", p),
+        Location::Handles => "/handles".into(),
+        Location::Handle { handle, part } => {
+            let base = format!("/handles/{handle}");
+            match part {
+                HandlePart::Whole => base,
+                // A handle's selector keys sit in the handle object itself.
+                HandlePart::Selector(p) => selector(&base, p),
+                HandlePart::Target(kind) => format!("{base}/{}", kind.name()),
+            }
+        }
     }
 }
 

@@ -1,6 +1,6 @@
 //! Extractors that answer problem+json instead of axum's plain-text
-//! rejections: JSON bodies, raw upload bodies, path ids, query maps, and the
-//! `If-Match` header.
+//! rejections: JSON bodies, raw upload bodies, path ids, query maps and the
+//! request deadline.
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -53,7 +53,7 @@ fn is_json(ct: &str) -> bool {
         .unwrap_or("")
         .trim()
         .to_ascii_lowercase();
-    essence == "application/json"
+    essence == crate::media::JSON
         || (essence.starts_with("application/") && essence.ends_with("+json"))
 }
 
@@ -152,62 +152,9 @@ impl<S: Send + Sync> FromRequestParts<S> for Deadline {
     }
 }
 
-/// The revisions named by `If-Match`: `None` when absent or `*`, else the
-/// strong tags `"<revision>"` of its list. Weak tags (`W/"n"`) are kept out:
-/// If-Match uses strong comparison (RFC 9110 §13.1.1), so they never match.
-/// A value that is not an entity-tag list is a 400.
-pub fn if_match(h: &HeaderMap) -> Result<Option<Vec<u64>>, ApiError> {
-    let Some(v) = h.get(header::IF_MATCH) else {
-        return Ok(None);
-    };
-    let bad =
-        || ApiError::bad_request("If-Match must be an entity tag \"<revision>\"").field("If-Match");
-    let s = v.to_str().map_err(|_| bad())?.trim();
-    if s == "*" {
-        return Ok(None);
-    }
-    let mut strong = Vec::new();
-    for tag in s.split(',').map(str::trim) {
-        let (weak, quoted) = match tag.strip_prefix("W/") {
-            Some(t) => (true, t),
-            None => (false, tag),
-        };
-        let inner = quoted
-            .strip_prefix('"')
-            .and_then(|t| t.strip_suffix('"'))
-            .ok_or_else(bad)?;
-        let revision = inner.parse::<u64>().map_err(|_| bad())?;
-        if !weak {
-            strong.push(revision);
-        }
-    }
-    Ok(Some(strong))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use axum::http::HeaderValue;
-
-    fn h(v: &str) -> HeaderMap {
-        let mut m = HeaderMap::new();
-        m.insert(header::IF_MATCH, HeaderValue::from_str(v).unwrap());
-        m
-    }
-
-    #[test]
-    fn if_match_forms() {
-        assert_eq!(if_match(&HeaderMap::new()).unwrap(), None);
-        assert_eq!(if_match(&h("\"7\"")).unwrap(), Some(vec![7]));
-        assert_eq!(if_match(&h("\"0\", \"1\"")).unwrap(), Some(vec![0, 1]));
-        assert_eq!(if_match(&h("W/\"3\"")).unwrap(), Some(vec![]));
-        assert_eq!(if_match(&h("*")).unwrap(), None);
-        assert_eq!(
-            if_match(&h("7")).unwrap_err().status,
-            StatusCode::BAD_REQUEST
-        );
-        assert!(if_match(&h("\"x\"")).is_err());
-    }
 
     #[test]
     fn json_media_types() {

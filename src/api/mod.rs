@@ -6,7 +6,9 @@
 //! - [`parse`]: JSON bodies → typed commands, with JSON pointers in errors;
 //! - [`extract`]: extractors that never leak axum's plain-text rejections;
 //! - [`negotiate`]: `Accept` / `?format=` → GLB, glTF or JSON;
-//! - [`error`]: [`ApiError`], the RFC 9457 problem shape.
+//! - [`etag`]: entity tags and the `If-Match` / `If-None-Match` lists;
+//! - [`error`]: [`ApiError`], the RFC 9457 problem shape, and the JSON
+//!   pointers of the service's typed error locations.
 //!
 //! Middleware, outermost first: gzip compression when the client asks for it
 //! and `compression` is on, a tracing span per request (method, path,
@@ -21,6 +23,7 @@
 //! `persist`) and `Vary: Accept`; `GET /mesh` honours `If-None-Match` (304).
 
 pub mod error;
+pub mod etag;
 pub mod extract;
 pub mod negotiate;
 pub mod parse;
@@ -218,10 +221,10 @@ async fn track(req: Request, next: Next) -> Response {
 async fn problem_guard(req: Request, next: Next) -> Response {
     let res = next.run(req).await;
     let status = res.status();
-    let is_problem = res
-        .headers()
-        .get(header::CONTENT_TYPE)
-        .is_some_and(|v| v.as_bytes().starts_with(b"application/problem+json"));
+    let is_problem = res.headers().get(header::CONTENT_TYPE).is_some_and(|v| {
+        v.as_bytes()
+            .starts_with(crate::media::PROBLEM_JSON.as_bytes())
+    });
     if status.as_u16() < 400 || is_problem {
         return res;
     }

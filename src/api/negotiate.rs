@@ -10,11 +10,8 @@ use axum::http::{header, HeaderMap, StatusCode};
 use super::error::ApiError;
 use crate::session::Encoding;
 
-const CANDIDATES: [(Encoding, &str, &str); 3] = [
-    (Encoding::Glb, "model", "gltf-binary"),
-    (Encoding::Gltf, "model", "gltf+json"),
-    (Encoding::Json, "application", "json"),
-];
+/// What a mesh answer can be, in the order ties are broken.
+const CANDIDATES: [Encoding; 3] = [Encoding::Glb, Encoding::Gltf, Encoding::Json];
 
 /// Pick the representation of a mesh answer.
 pub fn negotiate(
@@ -46,7 +43,8 @@ pub fn negotiate(
     }
     pick(&accept).ok_or_else(|| {
         not_acceptable(&format!(
-            "cannot answer {accept:?}; available: model/gltf-binary, model/gltf+json, application/json"
+            "cannot answer {accept:?}; available: {}",
+            CANDIDATES.map(Encoding::media_type).join(", ")
         ))
     })
 }
@@ -84,7 +82,8 @@ fn ranges(accept: &str) -> Vec<(String, String, f64)> {
 fn pick(accept: &str) -> Option<Encoding> {
     let rs = ranges(accept);
     let mut best: Option<(Encoding, f64)> = None;
-    for (enc, t, s) in CANDIDATES {
+    for enc in CANDIDATES {
+        let (t, s) = enc.media_type().split_once('/').unwrap_or_default();
         // The most specific matching range decides this type's q.
         let mut q: Option<(u8, f64)> = None;
         for (rt, rsub, rq) in &rs {

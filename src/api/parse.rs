@@ -3,11 +3,15 @@
 //! the JSON pointer at fault (`/handles/2/transform/15`).
 //!
 //! Valid JSON that is not a valid request (unknown or missing field, wrong
-//! type, bad value) is a 422, as API.md says; only unparsable JSON is a 400.
+//! type, bad value) is a 422, as the contract says; only unparsable JSON is a
+//! 400. This is the one place request values are checked for what they can
+//! be checked without a mesh (finite numbers, ranges, limits, names); the
+//! layers below take the typed values as given.
 
 use serde_json::{Map, Value};
 
 use super::error::ApiError;
+use crate::config::Limits;
 use crate::deform::{Method, Params, Weights};
 use crate::session::{HandleSpec, HandlesSpec, Selector, SessionSpec, Target};
 
@@ -192,8 +196,26 @@ fn selector(v: &Value, at: &str) -> Result<Selector, ApiError> {
     selector_in(o, at)
 }
 
-/// `POST /v1/sessions` body (API.md `SessionCreate`).
-pub fn session_create(v: &Value) -> Result<SessionSpec, ApiError> {
+/// A name of `T`'s table at `at` (`T::from_name`), or a 422 listing the names.
+fn named<T: Copy>(
+    v: &Value,
+    at: &str,
+    what: &str,
+    from_name: fn(&str) -> Option<T>,
+    names: fn() -> String,
+) -> Result<T, ApiError> {
+    let s = string(v, at)?;
+    from_name(s).ok_or_else(|| {
+        ApiError::invalid(
+            "invalid-value",
+            format!("unknown {what} {s:?}; expected {}", names()),
+            at,
+        )
+    })
+}
+
+/// `POST /v1/sessions` body (the contract's `SessionCreate`), within `limits`.
+pub fn session_create(v: &Value, limits: &Limits) -> Result<SessionSpec, ApiError> {
     let o = object(v, "")?;
     only_keys(
         o,
@@ -216,43 +238,35 @@ pub fn session_create(v: &Value) -> Result<SessionSpec, ApiError> {
     let defaults = Params::default();
     let method = match present(o, "method") {
         None => defaults.method,
-        Some(m) => match string(m, "/method")? {
-            "arap" => Method::Arap,
-            "laplacian" => Method::Laplacian,
-            "lse" => Method::Lse,
-            "gradient" => {
-                return Err(ApiError::invalid(
-                    "method-not-implemented",
-                    "method \"gradient\" is part of the contract but not implemented in this release; use arap, lse or laplacian",
-                    "/method",
-                ))
-            }
-            other => {
-                return Err(ApiError::invalid(
-                    "invalid-value",
-                    format!("unknown method {other:?}; expected arap, laplacian, lse or gradient"),
-                    "/method",
-                ))
-            }
-        },
+        Some(m) if m.as_str() == Some("gradient") => {
+            return Err(ApiError::invalid(
+                "method-not-implemented",
+                format!(
+                    "method \"gradient\" is part of the contract but not implemented in this release; use {}",
+                    Method::names()
+                ),
+                "/method",
+            ))
+        }
+        Some(m) => named(m, "/method", "method", Method::from_name, Method::names)?,
     };
     let weights = match present(o, "weights") {
         None => defaults.weights,
-        Some(w) => match string(w, "/weights")? {
-            "cotangent" => Weights::Cotangent,
-            "uniform" => Weights::Uniform,
-            other => {
-                return Err(ApiError::invalid(
-                    "invalid-value",
-                    format!("unknown weights {other:?}; expected cotangent or uniform"),
-                    "/weights",
-                ))
-            }
-        },
+        Some(w) => named(w, "/weights", "weights", Weights::from_name, Weights::names)?,
     };
     let iterations = match present(o, "iterations") {
         None => defaults.iterations,
-        Some(i) => count(i, "/iterations")?,
+        Some(i) => {
+            let i = count(i, "/iterations")?;
+            if i == 0 || i > limits.max_iterations {
+                return Err(ApiError::invalid(
+                    "invalid-value",
+                    format!("iterations must be between 1 and {}", limits.max_iterations),
+                    "/iterations",
+                ));
+            }
+            i
+        }
     };
     let tolerance = match present(o, "tolerance") {
         None => defaults.tolerance,
@@ -398,6 +412,14 @@ mod tests {
         e.field.unwrap_or_default()
     }
 
+    fn limits() -> Limits {
+        crate::config::Config::default().limits
+    }
+
+    fn session_create(v: &Value) -> Result<SessionSpec, ApiError> {
+        super::session_create(v, &limits())
+    }
+
     #[test]
     fn session_create_defaults_and_errors() {
         let s = session_create(&json!({"template": "bar"})).unwrap();
@@ -423,9 +445,15 @@ mod tests {
             field(session_create(&json!({"template": 3})).unwrap_err()),
             "/template"
         );
+        for bad in [json!(-1), json!(0), json!(limits().max_iterations + 1)] {
+            assert_eq!(
+                field(session_create(&json!({"template": "bar", "iterations": bad})).unwrap_err()),
+                "/iterations"
+            );
+        }
         assert_eq!(
-            field(session_create(&json!({"template": "bar", "iterations": -1})).unwrap_err()),
-            "/iterations"
+            field(session_create(&json!({"template": "bar", "weights": "cot"})).unwrap_err()),
+            "/weights"
         );
         assert_eq!(
             field(

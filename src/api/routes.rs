@@ -11,7 +11,8 @@ use axum::Json;
 use serde::Serialize;
 
 use super::error::{from_service, ApiError};
-use super::extract::{if_match, Deadline, Id, JsonBody, QueryMap, RawBody};
+use super::etag::{etag, if_match, not_modified};
+use super::extract::{Deadline, Id, JsonBody, QueryMap, RawBody};
 use super::negotiate::negotiate;
 use super::parse;
 use super::AppState;
@@ -99,8 +100,8 @@ fn session_summary(t: &Template, s: &Snapshot) -> Response {
     let body = SessionSummary {
         id: &r.id,
         template: &r.template,
-        method: &r.method,
-        weights: &r.weights,
+        method: r.method.name(),
+        weights: r.weights.name(),
         vertices: t.mesh.positions.len(),
         faces: t.mesh.triangles.len(),
         revision: r.revision,
@@ -120,10 +121,6 @@ fn session_summary(t: &Template, s: &Snapshot) -> Response {
     let mut res = Json(body).into_response();
     revision_headers(res.headers_mut(), r.revision);
     res
-}
-
-fn etag(revision: u64) -> HeaderValue {
-    HeaderValue::from_str(&format!("\"{revision}\"")).unwrap_or(HeaderValue::from_static("\"0\""))
 }
 
 fn revision_headers(h: &mut HeaderMap, revision: u64) {
@@ -159,18 +156,6 @@ fn mesh_response(a: Answer, with_revision: bool) -> Response {
     res
 }
 
-/// `If-None-Match` names the current revision.
-fn not_modified(h: &HeaderMap, revision: u64) -> bool {
-    let tag = format!("\"{revision}\"");
-    h.get(header::IF_NONE_MATCH)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| {
-            v.split(',')
-                .map(|t| t.trim())
-                .any(|t| t == "*" || t == tag || t.strip_prefix("W/") == Some(tag.as_str()))
-        })
-}
-
 fn not_modified_response(revision: u64) -> Response {
     let mut res = StatusCode::NOT_MODIFIED.into_response();
     revision_headers(res.headers_mut(), revision);
@@ -197,14 +182,7 @@ pub async fn ready(State(st): State<AppState>) -> ApiResult {
 }
 
 pub async fn metrics(State(st): State<AppState>) -> Response {
-    let s = st.service.stats();
-    metrics::gauge!("deformd_sessions").set(s.sessions as f64);
-    metrics::gauge!("deformd_sessions_live").set(s.live_sessions as f64);
-    metrics::gauge!("deformd_templates").set(s.templates as f64);
-    metrics::gauge!("deformd_factor_bytes").set(s.factor_bytes as f64);
-    let c = st.service.cpu_stats();
-    metrics::gauge!("deformd_cpu_in_use").set(c.in_use as f64);
-    metrics::gauge!("deformd_cpu_waiting").set(c.waiting as f64);
+    st.service.publish_gauges();
     st.metrics.run_upkeep();
     (
         [(
@@ -283,7 +261,7 @@ pub async fn delete_template(State(st): State<AppState>, Id(id): Id) -> ApiResul
 // ---- sessions ----
 
 pub async fn create_session(State(st): State<AppState>, JsonBody(v): JsonBody) -> ApiResult {
-    let spec = parse::session_create(&v)?;
+    let spec = parse::session_create(&v, &st.service.config().limits)?;
     let (slot, snap) = st.svc().create_session(spec).await.map_err(|e| st.err(e))?;
     let mut res = session_summary(&slot.template, &snap);
     *res.status_mut() = StatusCode::CREATED;
@@ -361,7 +339,6 @@ pub async fn sketch(
     }
     Err(st.err(Error::NotImplemented {
         what: "sketch fitting (align, strokes)".into(),
-        field: None,
     }))
 }
 

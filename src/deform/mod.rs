@@ -31,20 +31,34 @@ pub use solver::SolverError;
 
 use crate::mesh::{Topology, TriMesh};
 
-/// Deformation method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Deformation method. Its [`name`](Method::name) is how requests and stored
+/// session records spell it (serde uses the same names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(into = "&'static str", try_from = "String")]
 pub enum Method {
     Laplacian,
     Lse,
     Arap,
 }
 
-/// Edge weights of the Laplacian.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Edge weights of the Laplacian, named like [`Method`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(into = "&'static str", try_from = "String")]
 pub enum Weights {
     Cotangent,
     Uniform,
 }
+
+crate::names::named!(Method {
+    Arap => "arap",
+    Laplacian => "laplacian",
+    Lse => "lse",
+});
+
+crate::names::named!(Weights {
+    Cotangent => "cotangent",
+    Uniform => "uniform",
+});
 
 /// Method parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,6 +7,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::template::Template;
+use crate::media;
 use crate::mesh::io::{ExportError, ExportFormat};
 
 /// A mesh representation the server can answer with.
@@ -20,9 +21,9 @@ pub enum Encoding {
 impl Encoding {
     pub fn media_type(self) -> &'static str {
         match self {
-            Encoding::Glb => "model/gltf-binary",
-            Encoding::Gltf => "model/gltf+json",
-            Encoding::Json => "application/json",
+            Encoding::Glb => media::GLB,
+            Encoding::Gltf => media::GLTF,
+            Encoding::Json => media::JSON,
         }
     }
 }

@@ -19,8 +19,8 @@ pub struct SessionRecord {
     pub version: u32,
     pub id: String,
     pub template: String,
-    pub method: String,
-    pub weights: String,
+    pub method: Method,
+    pub weights: Weights,
     pub iterations: usize,
     pub tolerance: f64,
     /// #A anchored solver vertices (the anchor selector, resolved at creation).
@@ -48,6 +48,16 @@ pub struct LastSolve {
     pub iterations: usize,
 }
 
+impl From<&super::encode::SolveFigures> for LastSolve {
+    fn from(f: &super::encode::SolveFigures) -> LastSolve {
+        LastSolve {
+            energy: f.energy,
+            max_constraint_error: f.max_constraint_error,
+            iterations: f.iterations,
+        }
+    }
+}
+
 /// An uploaded template: the raw file and how to read it again.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TemplateMeta {
@@ -59,47 +69,15 @@ pub struct TemplateMeta {
     pub seq: u64,
 }
 
-pub fn method_name(m: Method) -> &'static str {
-    match m {
-        Method::Laplacian => "laplacian",
-        Method::Lse => "lse",
-        Method::Arap => "arap",
-    }
-}
-
-pub fn weights_name(w: Weights) -> &'static str {
-    match w {
-        Weights::Cotangent => "cotangent",
-        Weights::Uniform => "uniform",
-    }
-}
-
-pub fn parse_method(s: &str) -> Option<Method> {
-    Some(match s {
-        "laplacian" => Method::Laplacian,
-        "lse" => Method::Lse,
-        "arap" => Method::Arap,
-        _ => return None,
-    })
-}
-
-pub fn parse_weights(s: &str) -> Option<Weights> {
-    Some(match s {
-        "cotangent" => Weights::Cotangent,
-        "uniform" => Weights::Uniform,
-        _ => return None,
-    })
-}
-
 impl SessionRecord {
-    /// The engine parameters; `None` when the record names an unknown method.
-    pub fn params(&self) -> Option<Params> {
-        Some(Params {
-            method: parse_method(&self.method)?,
-            weights: parse_weights(&self.weights)?,
+    /// The engine parameters (the session's defaults for every solve).
+    pub fn params(&self) -> Params {
+        Params {
+            method: self.method,
+            weights: self.weights,
             iterations: self.iterations,
             tolerance: self.tolerance,
-        })
+        }
     }
 }
 
@@ -159,13 +137,16 @@ mod tests {
     }
 
     #[test]
-    fn names_round_trip() {
-        for m in [Method::Laplacian, Method::Lse, Method::Arap] {
-            assert_eq!(parse_method(method_name(m)), Some(m));
+    fn methods_and_weights_are_stored_by_name() {
+        for &m in Method::ALL {
+            let json = serde_json::to_string(&m).unwrap();
+            assert_eq!(json, format!("{:?}", m.name()));
+            assert_eq!(serde_json::from_str::<Method>(&json).unwrap(), m);
         }
-        for w in [Weights::Cotangent, Weights::Uniform] {
-            assert_eq!(parse_weights(weights_name(w)), Some(w));
+        for &w in Weights::ALL {
+            assert_eq!(Weights::from_name(w.name()), Some(w));
         }
-        assert_eq!(parse_method("gradient"), None);
+        assert!(serde_json::from_str::<Method>("\"gradient\"").is_err());
+        assert_eq!(Method::names(), "\"arap\", \"laplacian\" or \"lse\"");
     }
 }

@@ -1,12 +1,13 @@
 //! Typed commands (what a request asks for, before it meets a mesh) and their
 //! resolution against a template's rest positions into solver constraints.
 //!
-//! Selectors, targets and handles mirror API.md; every resolution error names
-//! the JSON pointer of the request part at fault (`/handles/0/vertices/3`), so
-//! the HTTP layer can answer a precise problem+json.
+//! Selectors, targets and handles mirror the HTTP contract (docs/http.md);
+//! every resolution error names the request part at fault as a typed
+//! [`Location`] (the HTTP layer writes it as a JSON pointer).
 
 use serde::{Deserialize, Serialize};
 
+use super::error::{HandlePart, Location, SelectorPart};
 use super::Error;
 use crate::deform::{Constraints, Method, Weights};
 use crate::mesh::trimesh::storable;
@@ -33,12 +34,18 @@ pub enum Target {
 /// Which target form a handle was given with (kept in the record and shown in
 /// the session summary).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(into = "&'static str", try_from = "String")]
 pub enum TargetKind {
     Translation,
     Transform,
     Positions,
 }
+
+crate::names::named!(TargetKind {
+    Translation => "translation",
+    Transform => "transform",
+    Positions => "positions",
+});
 
 /// One handle of a [`HandlesSpec`].
 #[derive(Debug, Clone, PartialEq)]
@@ -82,8 +89,12 @@ pub struct ResolvedHandle {
 impl Selector {
     /// The selected vertices of a mesh with `rest` positions (#V by 3):
     /// `Vertices` in the given order, `Sphere`/`Box` in increasing index order.
-    /// `at` is the JSON pointer of the selector in the request.
-    pub fn resolve(&self, rest: &[[f64; 3]], at: &str) -> Result<Vec<u32>, Error> {
+    /// `at` names the selector's parts in the request.
+    pub fn resolve(
+        &self,
+        rest: &[[f64; 3]],
+        at: impl Fn(SelectorPart) -> Location,
+    ) -> Result<Vec<u32>, Error> {
         let n = rest.len();
         let picked: Vec<u32> = match self {
             Selector::Vertices(v) => {
@@ -91,14 +102,14 @@ impl Selector {
                     return Err(Error::invalid(
                         "empty-selection",
                         "the vertex list is empty",
-                        format!("{at}/vertices"),
+                        at(SelectorPart::Vertices),
                     ));
                 }
                 if let Some((j, &i)) = v.iter().enumerate().find(|(_, &i)| i as usize >= n) {
                     return Err(Error::IndexOutOfRange {
                         index: i as u64,
                         count: n,
-                        field: format!("{at}/vertices/{j}"),
+                        at: at(SelectorPart::Vertex(j)),
                     });
                 }
                 return Ok(v.clone());
@@ -109,7 +120,7 @@ impl Selector {
                     return Err(Error::invalid(
                         "invalid-value",
                         "the sphere needs a finite center and a finite radius >= 0",
-                        format!("{at}/sphere"),
+                        at(SelectorPart::Sphere),
                     ));
                 }
                 let r2 = radius * radius;
@@ -129,7 +140,7 @@ impl Selector {
                     return Err(Error::invalid(
                         "non-finite",
                         "box corners must be finite",
-                        format!("{at}/box"),
+                        at(SelectorPart::Box),
                     ));
                 }
                 (0..n)
@@ -139,14 +150,14 @@ impl Selector {
             }
         };
         if picked.is_empty() {
-            let part = match self {
-                Selector::Sphere { .. } => "sphere",
-                _ => "box",
+            let (name, part) = match self {
+                Selector::Sphere { .. } => ("sphere", SelectorPart::Sphere),
+                _ => ("box", SelectorPart::Box),
             };
             return Err(Error::invalid(
                 "empty-selection",
-                format!("the {part} selects no vertex"),
-                format!("{at}/{part}"),
+                format!("the {name} selects no vertex"),
+                at(part),
             ));
         }
         Ok(picked)
@@ -162,32 +173,29 @@ impl Target {
         }
     }
 
-    /// #H by 3 absolute targets of the `selected` vertices. `at` is the JSON
-    /// pointer of the handle.
+    /// #H by 3 absolute targets of the `selected` vertices of handle `handle`.
     pub fn resolve(
         &self,
         rest: &[[f64; 3]],
         selected: &[u32],
-        at: &str,
+        handle: usize,
     ) -> Result<Vec<[f64; 3]>, Error> {
-        let (out, part): (Vec<[f64; 3]>, &str) = match self {
-            Target::Translation(t) => (
-                selected
-                    .iter()
-                    .map(|&v| {
-                        let p = rest[v as usize];
-                        [p[0] + t[0], p[1] + t[1], p[2] + t[2]]
-                    })
-                    .collect(),
-                "translation",
-            ),
-            Target::Transform(m) => (
-                selected
-                    .iter()
-                    .map(|&v| apply_column_major(m, rest[v as usize]))
-                    .collect(),
-                "transform",
-            ),
+        let at = Location::Handle {
+            handle,
+            part: HandlePart::Target(self.kind()),
+        };
+        let out: Vec<[f64; 3]> = match self {
+            Target::Translation(t) => selected
+                .iter()
+                .map(|&v| {
+                    let p = rest[v as usize];
+                    [p[0] + t[0], p[1] + t[1], p[2] + t[2]]
+                })
+                .collect(),
+            Target::Transform(m) => selected
+                .iter()
+                .map(|&v| apply_column_major(m, rest[v as usize]))
+                .collect(),
             Target::Positions(p) => {
                 if p.len() != selected.len() {
                     return Err(Error::invalid(
@@ -197,24 +205,24 @@ impl Target {
                             p.len(),
                             selected.len()
                         ),
-                        format!("{at}/positions"),
+                        at,
                     ));
                 }
-                (p.clone(), "positions")
+                p.clone()
             }
         };
         if out.iter().flatten().any(|c| !c.is_finite()) {
             return Err(Error::invalid(
                 "non-finite",
                 "the target positions are not finite",
-                format!("{at}/{part}"),
+                at,
             ));
         }
         if !out.iter().all(storable) {
             return Err(Error::invalid(
                 "out-of-range",
                 "a target coordinate is outside the f32 range glTF stores (|x| <= 3.4e38)",
-                format!("{at}/{part}"),
+                at,
             ));
         }
         Ok(out)
@@ -242,15 +250,6 @@ pub fn resolve_handles(
     roi: Option<&[u32]>,
     spec: &HandlesSpec,
 ) -> Result<Vec<ResolvedHandle>, Error> {
-    if let Some(w) = spec.weight {
-        if !(w.is_finite() && w > 0.0) {
-            return Err(Error::invalid(
-                "invalid-value",
-                "weight must be a finite number > 0 (or null for hard constraints)",
-                "/weight".to_string(),
-            ));
-        }
-    }
     let mut anchored = vec![false; rest.len()];
     for &a in anchors {
         if let Some(x) = anchored.get_mut(a as usize) {
@@ -270,8 +269,10 @@ pub fn resolve_handles(
     });
     let mut out = Vec::with_capacity(spec.handles.len());
     for (i, h) in spec.handles.iter().enumerate() {
-        let at = format!("/handles/{i}");
-        let vertices = h.selector.resolve(rest, &at)?;
+        let vertices = h.selector.resolve(rest, |part| Location::Handle {
+            handle: i,
+            part: HandlePart::Selector(part),
+        })?;
         if let Some(inside) = &inside_roi {
             if let Some(&v) = vertices.iter().find(|&&v| !inside[v as usize]) {
                 return Err(Error::Conflict {
@@ -279,7 +280,7 @@ pub fn resolve_handles(
                     detail: format!(
                         "handle {i} selects vertex {v}, which is outside this session's roi"
                     ),
-                    field: Some(at),
+                    at: Some(Location::handle(i)),
                     index: Some(v as u64),
                 });
             }
@@ -290,11 +291,11 @@ pub fn resolve_handles(
                 detail: format!(
                     "handle {i} selects vertex {v}, which is an anchor of this session"
                 ),
-                field: Some(at),
+                at: Some(Location::handle(i)),
                 index: Some(v as u64),
             });
         }
-        let targets = h.target.resolve(rest, &vertices, &at)?;
+        let targets = h.target.resolve(rest, &vertices, i)?;
         out.push(ResolvedHandle {
             name: h.name.clone(),
             target: h.target.kind(),
@@ -331,6 +332,10 @@ mod tests {
         (0..10).map(|i| [i as f64, 0.0, 0.0]).collect()
     }
 
+    fn anchors(part: SelectorPart) -> Location {
+        Location::Anchors(part)
+    }
+
     #[test]
     fn selectors_pick_the_expected_vertices() {
         let rest = grid();
@@ -338,23 +343,27 @@ mod tests {
             center: [2.0, 0.0, 0.0],
             radius: 1.0,
         };
-        assert_eq!(s.resolve(&rest, "/x").unwrap(), vec![1, 2, 3]);
+        assert_eq!(s.resolve(&rest, anchors).unwrap(), vec![1, 2, 3]);
         let b = Selector::Box {
             min: [6.5, -1.0, -1.0],
             max: [9.0, 1.0, 1.0],
         };
-        assert_eq!(b.resolve(&rest, "/x").unwrap(), vec![7, 8, 9]);
+        assert_eq!(b.resolve(&rest, anchors).unwrap(), vec![7, 8, 9]);
         let v = Selector::Vertices(vec![4, 0]);
-        assert_eq!(v.resolve(&rest, "/x").unwrap(), vec![4, 0]);
+        assert_eq!(v.resolve(&rest, anchors).unwrap(), vec![4, 0]);
     }
 
     #[test]
-    fn selector_errors_name_the_field() {
+    fn selector_errors_name_the_part() {
         let rest = grid();
-        match Selector::Vertices(vec![1, 2, 10]).resolve(&rest, "/handles/0") {
-            Err(Error::IndexOutOfRange { index, field, .. }) => {
+        let in_handle = |part| Location::Handle {
+            handle: 0,
+            part: HandlePart::Selector(part),
+        };
+        match Selector::Vertices(vec![1, 2, 10]).resolve(&rest, in_handle) {
+            Err(Error::IndexOutOfRange { index, at, .. }) => {
                 assert_eq!(index, 10);
-                assert_eq!(field, "/handles/0/vertices/2");
+                assert_eq!(at, in_handle(SelectorPart::Vertex(2)));
             }
             other => panic!("{other:?}"),
         }
@@ -362,10 +371,10 @@ mod tests {
             center: [100.0, 0.0, 0.0],
             radius: 1.0,
         };
-        match far.resolve(&rest, "/anchors") {
-            Err(Error::Invalid { kind, field, .. }) => {
+        match far.resolve(&rest, anchors) {
+            Err(Error::Invalid { kind, at, .. }) => {
                 assert_eq!(kind, "empty-selection");
-                assert_eq!(field.as_deref(), Some("/anchors/sphere"));
+                assert_eq!(at, Some(Location::Anchors(SelectorPart::Sphere)));
             }
             other => panic!("{other:?}"),
         }
@@ -375,26 +384,33 @@ mod tests {
     fn targets_translate_transform_and_count() {
         let rest = grid();
         let t = Target::Translation([0.0, 1.0, 0.0]);
-        assert_eq!(t.resolve(&rest, &[3], "/h").unwrap(), vec![[3.0, 1.0, 0.0]]);
+        assert_eq!(t.resolve(&rest, &[3], 0).unwrap(), vec![[3.0, 1.0, 0.0]]);
         // 90 degrees about z, column-major, plus a translation of (0, 0, 5).
         let m = [
             0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 5.0, 1.0,
         ];
-        let r = Target::Transform(m).resolve(&rest, &[2], "/h").unwrap();
+        let r = Target::Transform(m).resolve(&rest, &[2], 0).unwrap();
         assert!((r[0][0] - 0.0).abs() < 1e-12 && (r[0][1] - 2.0).abs() < 1e-12);
         assert_eq!(r[0][2], 5.0);
         let p = Target::Positions(vec![[0.0; 3]]);
-        assert!(matches!(
-            p.resolve(&rest, &[1, 2], "/h"),
+        match p.resolve(&rest, &[1, 2], 4) {
             Err(Error::Invalid {
                 kind: "positions-count",
+                at,
                 ..
-            })
-        ));
+            }) => assert_eq!(
+                at,
+                Some(Location::Handle {
+                    handle: 4,
+                    part: HandlePart::Target(TargetKind::Positions)
+                })
+            ),
+            other => panic!("{other:?}"),
+        }
         let mut singular = m;
         singular[15] = 0.0;
         assert!(matches!(
-            Target::Transform(singular).resolve(&rest, &[0], "/h"),
+            Target::Transform(singular).resolve(&rest, &[0], 0),
             Err(Error::Invalid {
                 kind: "non-finite",
                 ..
@@ -402,28 +418,63 @@ mod tests {
         ));
     }
 
+    fn handle(vertices: Vec<u32>, t: [f64; 3]) -> HandleSpec {
+        HandleSpec {
+            name: None,
+            selector: Selector::Vertices(vertices),
+            target: Target::Translation(t),
+        }
+    }
+
     #[test]
-    fn handles_on_anchors_conflict_and_last_target_wins() {
+    fn a_handle_on_an_anchor_conflicts() {
         let rest = grid();
         let spec = HandlesSpec {
-            handles: vec![HandleSpec {
-                name: None,
-                selector: Selector::Vertices(vec![0]),
-                target: Target::Translation([1.0, 0.0, 0.0]),
-            }],
+            handles: vec![handle(vec![3], [0.0; 3]), handle(vec![0], [1.0, 0.0, 0.0])],
             weight: None,
         };
         assert!(matches!(
             resolve_handles(&rest, &[0], None, &spec),
-            Err(Error::Conflict { index: Some(0), .. })
+            Err(Error::Conflict {
+                kind: "handle-on-anchor",
+                index: Some(0),
+                at: Some(Location::Handle { handle: 1, .. }),
+                ..
+            })
         ));
-        let r = resolve_handles(&rest, &[5], None, &spec).unwrap();
-        let c = constraints(&[5], None, &r, None);
-        assert_eq!(c.handles, vec![(0, [1.0, 0.0, 0.0])]);
-        let bad = HandlesSpec {
-            weight: Some(-1.0),
-            ..spec
+    }
+
+    /// A 5 by 2 vertex strip of triangles in the z = 0 plane (vertex i at (i mod 5, i div 5, 0)).
+    fn strip() -> crate::mesh::TriMesh {
+        let p = (0..10)
+            .map(|i| [(i % 5) as f64, (i / 5) as f64, 0.0])
+            .collect();
+        let t = (0..4u32)
+            .flat_map(|i| [[i, i + 1, i + 6], [i, i + 6, i + 5]])
+            .collect();
+        crate::mesh::TriMesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn a_vertex_in_two_handles_takes_the_last_target() {
+        let mesh = strip();
+        let rest = &mesh.positions;
+        let spec = HandlesSpec {
+            handles: vec![
+                handle(vec![1, 2], [1.0, 0.0, 0.0]),
+                handle(vec![2, 3], [0.0, 5.0, 0.0]),
+            ],
+            weight: None,
         };
-        assert!(resolve_handles(&rest, &[], None, &bad).is_err());
+        let r = resolve_handles(rest, &[9], None, &spec).unwrap();
+        let c = constraints(&[9], None, &r, None);
+        let topology = crate::mesh::Topology::build(&mesh);
+        let layout = crate::deform::Layout::resolve(rest, &topology, &c).unwrap();
+        let target = |v: usize| layout.prescribed().find(|&(u, _)| u == v).unwrap().1;
+        assert_eq!(target(1), [2.0, 0.0, 0.0]);
+        // Vertex 2 is in both handles: the second one's target wins.
+        assert_eq!(target(2), [2.0, 5.0, 0.0]);
+        assert_eq!(target(3), [3.0, 5.0, 0.0]);
+        assert_eq!(target(9), rest[9]);
     }
 }

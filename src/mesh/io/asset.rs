@@ -28,6 +28,7 @@ use super::error::{ExportError, ImportError};
 use super::gltf_export;
 use super::gltf_import;
 use super::surface::Surface;
+use crate::media;
 use crate::mesh::normals::vertex_normals;
 use crate::mesh::weld::weld;
 use crate::mesh::TriMesh;
@@ -64,11 +65,11 @@ impl Format {
             })
             .unwrap_or_default();
         match essence.as_str() {
-            "model/gltf-binary" => Ok(Format::Glb),
-            "model/gltf+json" => Ok(Format::Gltf),
-            "model/obj" => Ok(Format::Obj),
-            "model/off" => Ok(Format::Off),
-            "" | "text/plain" | "application/octet-stream" | "application/json" => sniff(bytes),
+            media::GLB => Ok(Format::Glb),
+            media::GLTF => Ok(Format::Gltf),
+            media::OBJ => Ok(Format::Obj),
+            media::OFF => Ok(Format::Off),
+            "" | "text/plain" | "application/octet-stream" | media::JSON => sniff(bytes),
             _ => Err(ImportError::UnknownFormat),
         }
     }
@@ -76,10 +77,10 @@ impl Format {
     /// The IANA media type of the format.
     pub fn media_type(self) -> &'static str {
         match self {
-            Format::Glb => "model/gltf-binary",
-            Format::Gltf => "model/gltf+json",
-            Format::Obj => "model/obj",
-            Format::Off => "model/off",
+            Format::Glb => media::GLB,
+            Format::Gltf => media::GLTF,
+            Format::Obj => media::OBJ,
+            Format::Off => media::OFF,
         }
     }
 }
@@ -144,8 +145,8 @@ impl ExportFormat {
     /// The IANA media type of the format.
     pub fn media_type(self) -> &'static str {
         match self {
-            ExportFormat::Glb => "model/gltf-binary",
-            ExportFormat::Gltf => "model/gltf+json",
+            ExportFormat::Glb => media::GLB,
+            ExportFormat::Gltf => media::GLTF,
         }
     }
 }

@@ -1,0 +1,173 @@
+//! The service core: its parts, readiness, counts and metrics, and the lookup
+//! of a session by id. The operations live beside it: [`super::handles`],
+//! [`super::sessions`], [`super::uploads`], [`super::load`].
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, RwLock};
+
+use super::budget;
+use super::cpu::{CpuPool, CpuStats};
+use super::slot::{Slot, Snapshot};
+use super::store::Store;
+use super::template::{Registry, Template};
+use super::{wall_ms, Error};
+use crate::config::Config;
+
+/// Counts for metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stats {
+    pub sessions: usize,
+    /// Sessions holding a factorization.
+    pub live_sessions: usize,
+    pub templates: usize,
+    pub factor_bytes: u64,
+}
+
+/// The service core: templates, sessions, store, CPU pool.
+pub struct Service {
+    pub(super) config: Arc<Config>,
+    pub(super) templates: Registry,
+    pub(super) sessions: RwLock<HashMap<String, Arc<Slot>>>,
+    pub(super) store: Store,
+    pub(super) cpu: CpuPool,
+    /// Sum of every session's accounted factor bytes.
+    pub(super) factor_total: AtomicU64,
+    /// Serialises new factorizations against the budget (see [`budget::FactorBudget`]).
+    pub(super) factor_gate: std::sync::Mutex<()>,
+    pub(super) loaded: AtomicBool,
+    draining: AtomicBool,
+    /// Upload order of the next template.
+    pub(super) next_seq: AtomicU64,
+}
+
+impl Service {
+    /// Open the store (an unreadable store is an error). Templates and
+    /// sessions are loaded by [`Service::load`]; until then the service is
+    /// not ready.
+    pub fn open(config: Arc<Config>) -> Result<Arc<Service>, Error> {
+        let store = Store::open(&config.data_dir)?;
+        let cpu = CpuPool::new(config.cpu.inflight(), config.cpu.max_queue);
+        Ok(Arc::new(Service {
+            config,
+            templates: Registry::default(),
+            sessions: RwLock::new(HashMap::new()),
+            store,
+            cpu,
+            factor_total: AtomicU64::new(0),
+            factor_gate: std::sync::Mutex::new(()),
+            loaded: AtomicBool::new(false),
+            draining: AtomicBool::new(false),
+            next_seq: AtomicU64::new(1),
+        }))
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Ready: loaded and not draining.
+    pub fn is_ready(&self) -> bool {
+        self.is_loaded() && !self.draining.load(Ordering::SeqCst)
+    }
+
+    pub fn is_loaded(&self) -> bool {
+        self.loaded.load(Ordering::SeqCst)
+    }
+
+    /// Mark the service as draining (readiness answers 503 from now on).
+    pub fn start_draining(&self) {
+        self.draining.store(true, Ordering::SeqCst);
+    }
+
+    pub fn cpu_stats(&self) -> CpuStats {
+        self.cpu.stats()
+    }
+
+    pub fn cpu(&self) -> &CpuPool {
+        &self.cpu
+    }
+
+    /// Current counts. Scans the sessions, so it is meant for scrapes, not
+    /// for request paths.
+    pub fn stats(&self) -> Stats {
+        let sessions = self.sessions.read().unwrap_or_else(|p| p.into_inner());
+        Stats {
+            sessions: sessions.len(),
+            live_sessions: sessions
+                .values()
+                .filter(|s| s.factor_bytes.load(Ordering::Relaxed) > 0)
+                .count(),
+            templates: self.templates.len(),
+            factor_bytes: self.factor_total.load(Ordering::SeqCst),
+        }
+    }
+
+    /// Set the service's gauges (sessions, templates, factor memory, CPU
+    /// pool) from the current counts: the one place they are set, called
+    /// when metrics are scraped.
+    pub fn publish_gauges(&self) {
+        let s = self.stats();
+        metrics::gauge!("deformd_sessions").set(s.sessions as f64);
+        metrics::gauge!("deformd_sessions_live").set(s.live_sessions as f64);
+        metrics::gauge!("deformd_templates").set(s.templates as f64);
+        metrics::gauge!("deformd_factor_bytes").set(s.factor_bytes as f64);
+        let c = self.cpu.stats();
+        metrics::gauge!("deformd_cpu_in_use").set(c.in_use as f64);
+        metrics::gauge!("deformd_cpu_waiting").set(c.waiting as f64);
+    }
+
+    /// Set a slot's accounted factor bytes, keeping the total in step.
+    pub(super) fn account(&self, slot: &Slot, bytes: usize) {
+        budget::account(&self.factor_total, &slot.factor_bytes, bytes);
+    }
+
+    pub(super) fn check_loaded(&self) -> Result<(), Error> {
+        if self.is_loaded() {
+            Ok(())
+        } else {
+            Err(Error::Starting)
+        }
+    }
+
+    /// Every template, built-ins first.
+    pub fn templates(&self) -> Vec<Arc<Template>> {
+        self.templates.list()
+    }
+
+    pub fn template(&self, id: &str) -> Result<Arc<Template>, Error> {
+        self.templates
+            .get(id)
+            .ok_or_else(|| Error::TemplateNotFound {
+                id: id.to_string(),
+                at: None,
+            })
+    }
+
+    /// The slot of session `id`, marked as used now.
+    pub(super) fn slot(&self, id: &str) -> Result<Arc<Slot>, Error> {
+        self.check_loaded()?;
+        let s = self
+            .sessions
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(id)
+            .cloned()
+            .ok_or_else(|| Error::SessionNotFound { id: id.to_string() })?;
+        s.touch(wall_ms());
+        Ok(s)
+    }
+
+    /// The acknowledged state of a session.
+    pub fn session(&self, id: &str) -> Result<(Arc<Slot>, Arc<Snapshot>), Error> {
+        let s = self.slot(id)?;
+        let snap = s.snapshot();
+        Ok((s, snap))
+    }
+
+    /// Close the store. Every acknowledged change is already durable; this
+    /// releases the file so another process (or a restarted test) can open it.
+    pub fn close(&self) -> Result<(), Error> {
+        self.store.close().map_err(Error::from)
+    }
+}

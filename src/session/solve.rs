@@ -1,0 +1,212 @@
+//! The blocking part of `PUT /handles`: resolve the handle set against the
+//! template, factorize within the memory budget when the constrained set
+//! changed, solve, check and encode the answer. Runs on the CPU pool; the
+//! critical section around it is [`super::handles`].
+
+use crate::deform::{DeformError, Layout, Method, Outcome, SolverError};
+use crate::mesh::trimesh::storable;
+
+use super::budget::FactorBudget;
+use super::encode::{encode_session, Encoding, SolveFigures};
+use super::error::Location;
+use super::record::SessionRecord;
+use super::slot::Live;
+use super::spec::{constraints, resolve_handles, HandlesSpec, ResolvedHandle};
+use super::template::Template;
+use super::Error;
+
+/// The result of a computed (not yet acknowledged) update.
+pub struct Computed {
+    pub handles: Vec<ResolvedHandle>,
+    pub positions: Vec<[f64; 3]>,
+    pub figures: SolveFigures,
+    pub factorize_s: f64,
+    pub solve_s: f64,
+    pub encode_s: f64,
+    pub body: Vec<u8>,
+}
+
+/// One handle update, as the blocking job sees it.
+pub struct HandleUpdate<'a> {
+    pub template: &'a Template,
+    /// The acknowledged record and #V by 3 positions the update starts from.
+    pub record: &'a SessionRecord,
+    pub current: &'a [[f64; 3]],
+    pub spec: &'a HandlesSpec,
+    pub budget: FactorBudget<'a>,
+    pub enc: Encoding,
+}
+
+/// How a failed update leaves the engine state.
+enum Failure {
+    /// Keep it (it is consistent with the acknowledged state).
+    Keep(Error),
+    /// Drop it: it may be corrupt (a non-finite solution).
+    Drop(Error),
+}
+
+impl HandleUpdate<'_> {
+    /// Compute the update. `live` is the session's engine state (built here
+    /// when `None`); it is handed back in every case but a corrupt solve, with
+    /// its positions at the acknowledged ones whenever the update fails.
+    pub fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Computed, Error>) {
+        let handles = match resolve_handles(
+            &self.template.mesh.positions,
+            &self.record.anchors,
+            self.record.roi.as_deref(),
+            self.spec,
+        ) {
+            Ok(h) => h,
+            Err(e) => return (live, Err(e)),
+        };
+        let mut live = live.unwrap_or_else(|| Live::new(self.template, self.record, self.current));
+        match self.solve_and_encode(&mut live, handles) {
+            Ok(c) => (Some(live), Ok(c)),
+            Err(Failure::Keep(e)) => {
+                // Nothing acknowledged: the next solve starts where this one did.
+                live.deformer.set_positions(self.current);
+                (Some(live), Err(e))
+            }
+            Err(Failure::Drop(e)) => (None, Err(e)),
+        }
+    }
+
+    fn solve_and_encode(
+        &self,
+        live: &mut Live,
+        handles: Vec<ResolvedHandle>,
+    ) -> Result<Computed, Failure> {
+        let method = self.record.method;
+        let c = constraints(
+            &self.record.anchors,
+            self.record.roi.as_deref(),
+            &handles,
+            self.spec.weight,
+        );
+        let layout = live
+            .deformer
+            .layout(&c)
+            .map_err(|e| Failure::Keep(deform_error(e, method)))?;
+        let outcome =
+            solve_within_budget(live, &layout, &self.budget, method).map_err(Failure::Keep)?;
+        check_positions(&outcome.solution.positions, self.current.len())?;
+        let figures = SolveFigures {
+            revision: self.record.revision + 1,
+            refactorized: outcome.refactorized,
+            energy: outcome.solution.energy.filter(|e| e.is_finite()),
+            max_constraint_error: outcome.max_constraint_error,
+            iterations: outcome.solution.iterations,
+        };
+        let mut timings = vec![("solve", outcome.solve_s * 1e3)];
+        if outcome.refactorized {
+            timings.push(("factorize", outcome.factorize_s * 1e3));
+        }
+        let positions = outcome.solution.positions;
+        let (body, encode_s) = encode_session(
+            self.template,
+            &self.record.id,
+            &positions,
+            &figures,
+            &timings,
+            self.enc,
+        )
+        .map_err(|e| Failure::Keep(Error::Internal(e.to_string())))?;
+        Ok(Computed {
+            handles,
+            positions,
+            figures,
+            factorize_s: outcome.factorize_s,
+            solve_s: outcome.solve_s,
+            encode_s,
+            body,
+        })
+    }
+}
+
+/// Refuse an answer that glTF cannot carry: never NaN (the engine state is
+/// then suspect and dropped), never a coordinate outside the f32 range.
+fn check_positions(positions: &[[f64; 3]], count: usize) -> Result<(), Failure> {
+    if positions.len() != count || positions.iter().flatten().any(|c| !c.is_finite()) {
+        return Err(Failure::Drop(Error::Internal(
+            "the solver produced non-finite positions".into(),
+        )));
+    }
+    if !positions.iter().all(storable) {
+        return Err(Failure::Keep(Error::Invalid {
+            kind: "out-of-range",
+            detail: "the deformed mesh leaves the f32 range glTF stores".into(),
+            at: Some(Location::Handles),
+        }));
+    }
+    Ok(())
+}
+
+/// Prepare and solve `layout`; a new factorization happens under the
+/// budget's gate, sized to what the other sessions leave, and is accounted
+/// before the gate opens.
+fn solve_within_budget(
+    live: &mut Live,
+    layout: &Layout,
+    budget: &FactorBudget,
+    method: Method,
+) -> Result<Outcome, Error> {
+    let key = layout.key();
+    if live.key.as_ref() == Some(&key) {
+        return live
+            .deformer
+            .deform_layout(layout)
+            .map_err(|e| deform_error(e, method));
+    }
+    let _gate = budget.gate.lock().unwrap_or_else(|p| p.into_inner());
+    let available = budget.available();
+    if available == 0 {
+        return Err(Error::FactorBudget);
+    }
+    // Checked after the symbolic analysis, before the factor is allocated.
+    live.deformer
+        .set_factor_limit(usize::try_from(available).unwrap_or(usize::MAX));
+    live.key = None;
+    let outcome = live.deformer.deform_layout(layout);
+    budget.account(live.deformer.factor_bytes());
+    match outcome {
+        Ok(o) => {
+            live.key = Some(key);
+            Ok(o)
+        }
+        Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
+            Err(if needed as u64 <= budget.total {
+                Error::FactorBudget
+            } else {
+                Error::FactorTooLarge {
+                    needed: needed as u64,
+                    limit: budget.total,
+                    at: Location::Handles,
+                }
+            })
+        }
+        Err(e) => Err(deform_error(e, method)),
+    }
+}
+
+/// A refusal of the engine, as the service reports it.
+fn deform_error(e: DeformError, method: Method) -> Error {
+    match e {
+        DeformError::Constraint(c) => Error::Invalid {
+            kind: "invalid-constraints",
+            detail: c.to_string(),
+            at: Some(Location::Handles),
+        },
+        DeformError::Solver(s) => Error::Invalid {
+            kind: "unsolvable",
+            detail: match method {
+                Method::Lse => format!(
+                    "the system cannot be solved for these constraints: {s}; \
+                     lse reproduces similarities exactly, so each moving part needs \
+                     at least three non-collinear anchored or handled vertices"
+                ),
+                _ => format!("the system cannot be solved for these constraints: {s}"),
+            },
+            at: Some(Location::Handles),
+        },
+    }
+}
