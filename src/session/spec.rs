@@ -1,14 +1,15 @@
 //! Typed commands (what a request asks for, before it meets a mesh) and their
 //! resolution against a template's rest positions into solver constraints.
 //!
-//! Selectors, targets and handles mirror docs/http.md; every resolution error names
-//! the JSON pointer of the request part at fault (`/handles/0/vertices/3`), so
-//! the HTTP layer can answer a precise problem+json.
+//! Selectors, targets and handles mirror the HTTP contract (docs/http.md);
+//! every resolution error names the request part at fault as a typed
+//! [`Location`] (the HTTP layer writes it as a JSON pointer).
 
 use serde::{Deserialize, Serialize};
 
+use super::error::{HandlePart, Location, SelectorPart};
 use super::Error;
-use crate::deform::{Constraints, Method, Weight, Weights};
+use crate::deform::{ConstraintError, ConstraintPart, Constraints, Method, Weight, Weights};
 use crate::mesh::trimesh::storable;
 
 /// A set of solver vertices (docs/http.md "selector").
@@ -33,12 +34,18 @@ pub enum Target {
 /// Which target form a handle was given with (kept in the record and shown in
 /// the session summary).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(into = "&'static str", try_from = "String")]
 pub enum TargetKind {
     Translation,
     Transform,
     Positions,
 }
+
+crate::names::named!(TargetKind {
+    Translation => "translation",
+    Transform => "transform",
+    Positions => "positions",
+});
 
 /// One handle of a [`HandlesSpec`].
 #[derive(Debug, Clone, PartialEq)]
@@ -52,7 +59,7 @@ pub struct HandleSpec {
 #[derive(Debug, Clone, PartialEq)]
 pub struct HandlesSpec {
     pub handles: Vec<HandleSpec>,
-    pub weight: Option<f64>,
+    pub weight: Option<Weight>,
 }
 
 /// `POST /sessions`.
@@ -82,8 +89,12 @@ pub struct ResolvedHandle {
 impl Selector {
     /// The selected vertices of a mesh with `rest` positions (#V by 3):
     /// `Vertices` in the given order, `Sphere`/`Box` in increasing index order.
-    /// `at` is the JSON pointer of the selector in the request.
-    pub fn resolve(&self, rest: &[[f64; 3]], at: &str) -> Result<Vec<u32>, Error> {
+    /// `at` names the selector's parts in the request.
+    pub fn resolve(
+        &self,
+        rest: &[[f64; 3]],
+        at: impl Fn(SelectorPart) -> Location,
+    ) -> Result<Vec<u32>, Error> {
         let n = rest.len();
         let picked: Vec<u32> = match self {
             Selector::Vertices(v) => {
@@ -91,27 +102,14 @@ impl Selector {
                     return Err(Error::invalid(
                         "empty-selection",
                         "the vertex list is empty",
-                        format!("{at}/vertices"),
+                        at(SelectorPart::Vertices),
                     ));
                 }
-                if let Some((j, &i)) = v.iter().enumerate().find(|(_, &i)| i as usize >= n) {
-                    return Err(Error::IndexOutOfRange {
-                        index: i as u64,
-                        count: n,
-                        field: format!("{at}/vertices/{j}"),
-                    });
-                }
+                // Index range: checked where the list is used (the engine's
+                // `Layout::resolve` for handles, `check_anchor_list` at creation).
                 return Ok(v.clone());
             }
             Selector::Sphere { center, radius } => {
-                if !(radius.is_finite() && *radius >= 0.0) || center.iter().any(|c| !c.is_finite())
-                {
-                    return Err(Error::invalid(
-                        "invalid-value",
-                        "the sphere needs a finite center and a finite radius >= 0",
-                        format!("{at}/sphere"),
-                    ));
-                }
                 let r2 = radius * radius;
                 (0..n)
                     .filter(|&i| {
@@ -124,29 +122,20 @@ impl Selector {
                     .map(|i| i as u32)
                     .collect()
             }
-            Selector::Box { min, max } => {
-                if min.iter().chain(max).any(|c| !c.is_finite()) {
-                    return Err(Error::invalid(
-                        "non-finite",
-                        "box corners must be finite",
-                        format!("{at}/box"),
-                    ));
-                }
-                (0..n)
-                    .filter(|&i| (0..3).all(|d| min[d] <= rest[i][d] && rest[i][d] <= max[d]))
-                    .map(|i| i as u32)
-                    .collect()
-            }
+            Selector::Box { min, max } => (0..n)
+                .filter(|&i| (0..3).all(|d| min[d] <= rest[i][d] && rest[i][d] <= max[d]))
+                .map(|i| i as u32)
+                .collect(),
         };
         if picked.is_empty() {
-            let part = match self {
-                Selector::Sphere { .. } => "sphere",
-                _ => "box",
+            let (name, part) = match self {
+                Selector::Sphere { .. } => ("sphere", SelectorPart::Sphere),
+                _ => ("box", SelectorPart::Box),
             };
             return Err(Error::invalid(
                 "empty-selection",
-                format!("the {part} selects no vertex"),
-                format!("{at}/{part}"),
+                format!("the {name} selects no vertex"),
+                at(part),
             ));
         }
         Ok(picked)
@@ -162,32 +151,29 @@ impl Target {
         }
     }
 
-    /// #H by 3 absolute targets of the `selected` vertices. `at` is the JSON
-    /// pointer of the handle.
+    /// #H by 3 absolute targets of the `selected` vertices of handle `handle`.
     pub fn resolve(
         &self,
         rest: &[[f64; 3]],
         selected: &[u32],
-        at: &str,
+        handle: usize,
     ) -> Result<Vec<[f64; 3]>, Error> {
-        let (out, part): (Vec<[f64; 3]>, &str) = match self {
-            Target::Translation(t) => (
-                selected
-                    .iter()
-                    .map(|&v| {
-                        let p = rest[v as usize];
-                        [p[0] + t[0], p[1] + t[1], p[2] + t[2]]
-                    })
-                    .collect(),
-                "translation",
-            ),
-            Target::Transform(m) => (
-                selected
-                    .iter()
-                    .map(|&v| apply_column_major(m, rest[v as usize]))
-                    .collect(),
-                "transform",
-            ),
+        let at = Location::Handle {
+            handle,
+            part: HandlePart::Target(self.kind()),
+        };
+        let out: Vec<[f64; 3]> = match self {
+            Target::Translation(t) => selected
+                .iter()
+                .map(|&v| {
+                    let p = rest_of(rest, v);
+                    [p[0] + t[0], p[1] + t[1], p[2] + t[2]]
+                })
+                .collect(),
+            Target::Transform(m) => selected
+                .iter()
+                .map(|&v| apply_column_major(m, rest_of(rest, v)))
+                .collect(),
             Target::Positions(p) => {
                 if p.len() != selected.len() {
                     return Err(Error::invalid(
@@ -197,28 +183,34 @@ impl Target {
                             p.len(),
                             selected.len()
                         ),
-                        format!("{at}/positions"),
+                        at,
                     ));
                 }
-                (p.clone(), "positions")
+                p.clone()
             }
         };
-        if out.iter().flatten().any(|c| !c.is_finite()) {
-            return Err(Error::invalid(
-                "non-finite",
-                "the target positions are not finite",
-                format!("{at}/{part}"),
-            ));
-        }
-        if !out.iter().all(storable) {
+        // Non-finite targets (a transform with w = 0) are refused by the
+        // engine's `Layout::resolve`; here only what glTF cannot store.
+        if out
+            .iter()
+            .flatten()
+            .any(|c| c.is_finite() && !storable(&[*c; 3]))
+        {
             return Err(Error::invalid(
                 "out-of-range",
                 "a target coordinate is outside the f32 range glTF stores (|x| <= 3.4e38)",
-                format!("{at}/{part}"),
+                at,
             ));
         }
         Ok(out)
     }
+}
+
+/// The rest position of `v`, or the origin for an index outside the mesh:
+/// such a handle never reaches a solve, since `Layout::resolve` refuses it
+/// and names it (see [`constraint_error`]).
+fn rest_of(rest: &[[f64; 3]], v: u32) -> [f64; 3] {
+    rest.get(v as usize).copied().unwrap_or_default()
 }
 
 /// `M · [p, 1]` for a column-major 4×4 `m`, divided by w (w = 1 for an affine
@@ -235,66 +227,40 @@ fn apply_column_major(m: &[f64; 16], p: [f64; 3]) -> [f64; 3] {
 
 /// Resolve a handle set on a mesh with `rest` positions (#V by 3), given the
 /// session's resolved `anchors`. A handle on an anchored vertex is a conflict
-/// (409); a vertex in several handles takes the last handle's target.
+/// (409); a vertex in several handles takes the last handle's target. Index
+/// range, finite targets and the region of interest are the engine's checks
+/// ([`constraint_error`] names the request part).
 pub fn resolve_handles(
     rest: &[[f64; 3]],
     anchors: &[u32],
-    roi: Option<&[u32]>,
     spec: &HandlesSpec,
 ) -> Result<Vec<ResolvedHandle>, Error> {
-    if let Some(w) = spec.weight {
-        if !(w.is_finite() && w > 0.0) {
-            return Err(Error::invalid(
-                "invalid-value",
-                "weight must be a finite number > 0 (or null for hard constraints)",
-                "/weight".to_string(),
-            ));
-        }
-    }
     let mut anchored = vec![false; rest.len()];
     for &a in anchors {
         if let Some(x) = anchored.get_mut(a as usize) {
             *x = true;
         }
     }
-    // Outside the ROI every vertex stays at rest, so a handle there would
-    // contradict the session's own region.
-    let inside_roi = roi.map(|r| {
-        let mut inside = vec![false; rest.len()];
-        for &v in r {
-            if let Some(x) = inside.get_mut(v as usize) {
-                *x = true;
-            }
-        }
-        inside
-    });
     let mut out = Vec::with_capacity(spec.handles.len());
     for (i, h) in spec.handles.iter().enumerate() {
-        let at = format!("/handles/{i}");
-        let vertices = h.selector.resolve(rest, &at)?;
-        if let Some(inside) = &inside_roi {
-            if let Some(&v) = vertices.iter().find(|&&v| !inside[v as usize]) {
-                return Err(Error::Conflict {
-                    kind: "handle-outside-roi",
-                    detail: format!(
-                        "handle {i} selects vertex {v}, which is outside this session's roi"
-                    ),
-                    field: Some(at),
-                    index: Some(v as u64),
-                });
-            }
-        }
-        if let Some(&v) = vertices.iter().find(|&&v| anchored[v as usize]) {
+        let vertices = h.selector.resolve(rest, |part| Location::Handle {
+            handle: i,
+            part: HandlePart::Selector(part),
+        })?;
+        if let Some(&v) = vertices
+            .iter()
+            .find(|&&v| anchored.get(v as usize) == Some(&true))
+        {
             return Err(Error::Conflict {
                 kind: "handle-on-anchor",
                 detail: format!(
                     "handle {i} selects vertex {v}, which is an anchor of this session"
                 ),
-                field: Some(at),
+                at: Some(Location::handle(i)),
                 index: Some(v as u64),
             });
         }
-        let targets = h.target.resolve(rest, &vertices, &at)?;
+        let targets = h.target.resolve(rest, &vertices, i)?;
         out.push(ResolvedHandle {
             name: h.name.clone(),
             target: h.target.kind(),
@@ -305,12 +271,13 @@ pub fn resolve_handles(
     Ok(out)
 }
 
-/// The engine's constraints for resolved anchors, ROI and handles.
+/// The engine's constraints for resolved anchors, ROI and handles (the
+/// handles' vertices flattened in order, see [`constraint_error`]).
 pub fn constraints(
     anchors: &[u32],
     roi: Option<&[u32]>,
     handles: &[ResolvedHandle],
-    weight: Option<f64>,
+    weight: Option<Weight>,
 ) -> Constraints {
     Constraints {
         anchors: anchors.to_vec(),
@@ -318,9 +285,96 @@ pub fn constraints(
             .iter()
             .flat_map(|h| h.vertices.iter().copied().zip(h.targets.iter().copied()))
             .collect(),
-        handle_weight: weight.and_then(Weight::new),
+        handle_weight: weight,
         roi: roi.map(|r| r.to_vec()),
     }
+}
+
+/// Handle and position in its selection of the `k`-th entry of the flattened
+/// handle list given to the engine.
+fn locate(handles: &[ResolvedHandle], mut k: usize) -> (usize, usize) {
+    for (i, h) in handles.iter().enumerate() {
+        if k < h.vertices.len() {
+            return (i, k);
+        }
+        k -= h.vertices.len();
+    }
+    (handles.len().saturating_sub(1), k)
+}
+
+/// The engine's refusal of [`constraints`] built from `handles` (resolved
+/// from `spec`), as the service reports it: the request part at fault.
+pub fn constraint_error(
+    e: ConstraintError,
+    handles: &[ResolvedHandle],
+    spec: &HandlesSpec,
+) -> Error {
+    let detail = e.to_string();
+    let target_of = |i: usize| Location::Handle {
+        handle: i,
+        part: HandlePart::Target(
+            spec.handles
+                .get(i)
+                .map_or(TargetKind::Positions, |h| h.target.kind()),
+        ),
+    };
+    match e {
+        ConstraintError::IndexOutOfRange { part, index, count } => {
+            let at = match part {
+                ConstraintPart::Handle(k) => {
+                    let (i, j) = locate(handles, k);
+                    let part = match spec.handles.get(i).map(|h| &h.selector) {
+                        Some(Selector::Vertices(_)) => SelectorPart::Vertex(j),
+                        Some(Selector::Sphere { .. }) => SelectorPart::Sphere,
+                        _ => SelectorPart::Box,
+                    };
+                    Location::Handle {
+                        handle: i,
+                        part: HandlePart::Selector(part),
+                    }
+                }
+                ConstraintPart::Anchor(k) => Location::Anchors(SelectorPart::Vertex(k)),
+                ConstraintPart::Roi(k) => Location::Roi(SelectorPart::Vertex(k)),
+            };
+            Error::IndexOutOfRange {
+                index: index as u64,
+                count,
+                at,
+            }
+        }
+        ConstraintError::NonFiniteTarget { handle } => Error::invalid(
+            "non-finite",
+            "the target positions are not finite",
+            target_of(locate(handles, handle).0),
+        ),
+        ConstraintError::HandleOutsideRoi { handle, index } => {
+            let (i, _) = locate(handles, handle);
+            Error::Conflict {
+                kind: "handle-outside-roi",
+                detail: format!(
+                    "handle {i} selects vertex {index}, which is outside this session's roi ({detail})"
+                ),
+                at: Some(Location::handle(i)),
+                index: Some(index as u64),
+            }
+        }
+    }
+}
+
+/// Range-check an explicit anchor or ROI vertex list of a new session.
+pub fn check_vertex_list(
+    selector: &Selector,
+    count: usize,
+    at: fn(SelectorPart) -> Location,
+) -> Result<(), Error> {
+    if let Selector::Vertices(list) = selector {
+        crate::deform::check_indices(list, count).map_err(|(j, index)| Error::IndexOutOfRange {
+            index: index as u64,
+            count,
+            at: at(SelectorPart::Vertex(j)),
+        })?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -331,6 +385,10 @@ mod tests {
         (0..10).map(|i| [i as f64, 0.0, 0.0]).collect()
     }
 
+    fn anchors(part: SelectorPart) -> Location {
+        Location::Anchors(part)
+    }
+
     #[test]
     fn selectors_pick_the_expected_vertices() {
         let rest = grid();
@@ -338,34 +396,45 @@ mod tests {
             center: [2.0, 0.0, 0.0],
             radius: 1.0,
         };
-        assert_eq!(s.resolve(&rest, "/x").unwrap(), vec![1, 2, 3]);
+        assert_eq!(s.resolve(&rest, anchors).unwrap(), vec![1, 2, 3]);
         let b = Selector::Box {
             min: [6.5, -1.0, -1.0],
             max: [9.0, 1.0, 1.0],
         };
-        assert_eq!(b.resolve(&rest, "/x").unwrap(), vec![7, 8, 9]);
+        assert_eq!(b.resolve(&rest, anchors).unwrap(), vec![7, 8, 9]);
         let v = Selector::Vertices(vec![4, 0]);
-        assert_eq!(v.resolve(&rest, "/x").unwrap(), vec![4, 0]);
+        assert_eq!(v.resolve(&rest, anchors).unwrap(), vec![4, 0]);
     }
 
     #[test]
-    fn selector_errors_name_the_field() {
+    fn selector_errors_name_the_part() {
         let rest = grid();
-        match Selector::Vertices(vec![1, 2, 10]).resolve(&rest, "/handles/0") {
-            Err(Error::IndexOutOfRange { index, field, .. }) => {
+        let in_handle = |part| Location::Handle {
+            handle: 0,
+            part: HandlePart::Selector(part),
+        };
+        match check_vertex_list(&Selector::Vertices(vec![1, 2, 10]), rest.len(), anchors) {
+            Err(Error::IndexOutOfRange { index, at, .. }) => {
                 assert_eq!(index, 10);
-                assert_eq!(field, "/handles/0/vertices/2");
+                assert_eq!(at, Location::Anchors(SelectorPart::Vertex(2)));
             }
             other => panic!("{other:?}"),
         }
+        assert!(matches!(
+            Selector::Vertices(vec![]).resolve(&rest, in_handle),
+            Err(Error::Invalid {
+                kind: "empty-selection",
+                ..
+            })
+        ));
         let far = Selector::Sphere {
             center: [100.0, 0.0, 0.0],
             radius: 1.0,
         };
-        match far.resolve(&rest, "/anchors") {
-            Err(Error::Invalid { kind, field, .. }) => {
+        match far.resolve(&rest, anchors) {
+            Err(Error::Invalid { kind, at, .. }) => {
                 assert_eq!(kind, "empty-selection");
-                assert_eq!(field.as_deref(), Some("/anchors/sphere"));
+                assert_eq!(at, Some(Location::Anchors(SelectorPart::Sphere)));
             }
             other => panic!("{other:?}"),
         }
@@ -375,26 +444,33 @@ mod tests {
     fn targets_translate_transform_and_count() {
         let rest = grid();
         let t = Target::Translation([0.0, 1.0, 0.0]);
-        assert_eq!(t.resolve(&rest, &[3], "/h").unwrap(), vec![[3.0, 1.0, 0.0]]);
+        assert_eq!(t.resolve(&rest, &[3], 0).unwrap(), vec![[3.0, 1.0, 0.0]]);
         // 90 degrees about z, column-major, plus a translation of (0, 0, 5).
         let m = [
             0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 5.0, 1.0,
         ];
-        let r = Target::Transform(m).resolve(&rest, &[2], "/h").unwrap();
+        let r = Target::Transform(m).resolve(&rest, &[2], 0).unwrap();
         assert!((r[0][0] - 0.0).abs() < 1e-12 && (r[0][1] - 2.0).abs() < 1e-12);
         assert_eq!(r[0][2], 5.0);
         let p = Target::Positions(vec![[0.0; 3]]);
-        assert!(matches!(
-            p.resolve(&rest, &[1, 2], "/h"),
+        match p.resolve(&rest, &[1, 2], 4) {
             Err(Error::Invalid {
                 kind: "positions-count",
+                at,
                 ..
-            })
-        ));
+            }) => assert_eq!(
+                at,
+                Some(Location::Handle {
+                    handle: 4,
+                    part: HandlePart::Target(TargetKind::Positions)
+                })
+            ),
+            other => panic!("{other:?}"),
+        }
         let mut singular = m;
         singular[15] = 0.0;
         assert!(matches!(
-            Target::Transform(singular).resolve(&rest, &[0], "/h"),
+            Target::Transform(singular).resolve(&rest, &[0], 0),
             Err(Error::Invalid {
                 kind: "non-finite",
                 ..
@@ -402,28 +478,112 @@ mod tests {
         ));
     }
 
+    fn handle(vertices: Vec<u32>, t: [f64; 3]) -> HandleSpec {
+        HandleSpec {
+            name: None,
+            selector: Selector::Vertices(vertices),
+            target: Target::Translation(t),
+        }
+    }
+
     #[test]
-    fn handles_on_anchors_conflict_and_last_target_wins() {
+    fn a_handle_on_an_anchor_conflicts() {
         let rest = grid();
         let spec = HandlesSpec {
-            handles: vec![HandleSpec {
-                name: None,
-                selector: Selector::Vertices(vec![0]),
-                target: Target::Translation([1.0, 0.0, 0.0]),
-            }],
+            handles: vec![handle(vec![3], [0.0; 3]), handle(vec![0], [1.0, 0.0, 0.0])],
             weight: None,
         };
         assert!(matches!(
-            resolve_handles(&rest, &[0], None, &spec),
-            Err(Error::Conflict { index: Some(0), .. })
+            resolve_handles(&rest, &[0], &spec),
+            Err(Error::Conflict {
+                kind: "handle-on-anchor",
+                index: Some(0),
+                at: Some(Location::Handle { handle: 1, .. }),
+                ..
+            })
         ));
-        let r = resolve_handles(&rest, &[5], None, &spec).unwrap();
-        let c = constraints(&[5], None, &r, None);
-        assert_eq!(c.handles, vec![(0, [1.0, 0.0, 0.0])]);
-        let bad = HandlesSpec {
-            weight: Some(-1.0),
-            ..spec
+    }
+
+    #[test]
+    fn engine_refusals_name_the_handle_part() {
+        let mesh = strip();
+        let rest = &mesh.positions;
+        let topology = crate::mesh::Topology::build(&mesh);
+        let spec = HandlesSpec {
+            handles: vec![
+                handle(vec![1, 2], [1.0, 0.0, 0.0]),
+                handle(vec![3, 40, 4], [0.0, 5.0, 0.0]),
+            ],
+            weight: None,
         };
-        assert!(resolve_handles(&rest, &[], None, &bad).is_err());
+        let r = resolve_handles(rest, &[], &spec).unwrap();
+        let e = crate::deform::Layout::resolve(rest, &topology, &constraints(&[], None, &r, None))
+            .unwrap_err();
+        match constraint_error(e, &r, &spec) {
+            Error::IndexOutOfRange { index: 40, at, .. } => assert_eq!(
+                at,
+                Location::Handle {
+                    handle: 1,
+                    part: HandlePart::Selector(SelectorPart::Vertex(1))
+                }
+            ),
+            other => panic!("{other:?}"),
+        }
+        let c = constraints(&[], Some(&[0, 1, 2, 5, 6, 7]), &r[..1], None);
+        assert!(crate::deform::Layout::resolve(rest, &topology, &c).is_ok());
+        let r2 = resolve_handles(
+            rest,
+            &[],
+            &HandlesSpec {
+                handles: spec.handles[..1].to_vec(),
+                weight: None,
+            },
+        )
+        .unwrap();
+        let c = constraints(&[], Some(&[0, 1, 5, 6]), &r2, None);
+        let e = crate::deform::Layout::resolve(rest, &topology, &c).unwrap_err();
+        assert!(matches!(
+            constraint_error(e, &r2, &spec),
+            Error::Conflict {
+                kind: "handle-outside-roi",
+                index: Some(2),
+                at: Some(Location::Handle { handle: 0, .. }),
+                ..
+            }
+        ));
+    }
+
+    /// A 5 by 2 vertex strip of triangles in the z = 0 plane (vertex i at (i mod 5, i div 5, 0)).
+    fn strip() -> crate::mesh::TriMesh {
+        let p = (0..10)
+            .map(|i| [(i % 5) as f64, (i / 5) as f64, 0.0])
+            .collect();
+        let t = (0..4u32)
+            .flat_map(|i| [[i, i + 1, i + 6], [i, i + 6, i + 5]])
+            .collect();
+        crate::mesh::TriMesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn a_vertex_in_two_handles_takes_the_last_target() {
+        let mesh = strip();
+        let rest = &mesh.positions;
+        let spec = HandlesSpec {
+            handles: vec![
+                handle(vec![1, 2], [1.0, 0.0, 0.0]),
+                handle(vec![2, 3], [0.0, 5.0, 0.0]),
+            ],
+            weight: None,
+        };
+        let r = resolve_handles(rest, &[9], &spec).unwrap();
+        let c = constraints(&[9], None, &r, None);
+        let topology = crate::mesh::Topology::build(&mesh);
+        let layout = crate::deform::Layout::resolve(rest, &topology, &c).unwrap();
+        let target = |v: usize| layout.prescribed().find(|&(u, _)| u == v).unwrap().1;
+        assert_eq!(target(1), [2.0, 0.0, 0.0]);
+        // Vertex 2 is in both handles: the second one's target wins.
+        assert_eq!(target(2), [2.0, 5.0, 0.0]);
+        assert_eq!(target(3), [3.0, 5.0, 0.0]);
+        assert_eq!(target(9), rest[9]);
     }
 }
