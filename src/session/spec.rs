@@ -467,15 +467,6 @@ mod tests {
             ),
             other => panic!("{other:?}"),
         }
-        let mut singular = m;
-        singular[15] = 0.0;
-        assert!(matches!(
-            Target::Transform(singular).resolve(&rest, &[0], 0),
-            Err(Error::Invalid {
-                kind: "non-finite",
-                ..
-            })
-        ));
     }
 
     fn handle(vertices: Vec<u32>, t: [f64; 3]) -> HandleSpec {
@@ -551,6 +542,43 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn a_singular_transform_is_refused_at_its_target() {
+        let mesh = strip();
+        let rest = &mesh.positions;
+        let topology = crate::mesh::Topology::build(&mesh);
+        let mut singular = [0.0; 16];
+        singular[0] = 1.0;
+        let spec = HandlesSpec {
+            handles: vec![
+                handle(vec![1], [0.0; 3]),
+                HandleSpec {
+                    name: None,
+                    selector: Selector::Vertices(vec![2]),
+                    target: Target::Transform(singular),
+                },
+            ],
+            weight: None,
+        };
+        let r = resolve_handles(rest, &[], &spec).unwrap();
+        let e = crate::deform::Layout::resolve(rest, &topology, &constraints(&[], None, &r, None))
+            .unwrap_err();
+        match constraint_error(e, &r, &spec) {
+            Error::Invalid {
+                kind: "non-finite",
+                at,
+                ..
+            } => assert_eq!(
+                at,
+                Some(Location::Handle {
+                    handle: 1,
+                    part: HandlePart::Target(TargetKind::Transform)
+                })
+            ),
+            other => panic!("{other:?}"),
+        }
     }
 
     /// A 5 by 2 vertex strip of triangles in the z = 0 plane (vertex i at (i mod 5, i div 5, 0)).
