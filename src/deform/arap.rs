@@ -110,6 +110,9 @@ pub struct Arap {
     partial: Vec<f64>,
     /// Energy after each iteration of the last solve.
     history: Vec<f64>,
+    /// Positions a solve with projection constraints started from (the
+    /// depth gauge's targets); empty otherwise.
+    reference: Vec<[f64; 3]>,
 }
 
 impl std::fmt::Debug for Arap {
@@ -316,6 +319,7 @@ impl Arap {
             rhs_rows: vec![[0.0; 3]; n],
             partial: vec![0.0; n.div_ceil(CHUNK)],
             history: Vec::new(),
+            reference: Vec::new(),
         }
     }
 
@@ -464,10 +468,12 @@ impl Arap {
                 }
             });
         let n = self.n;
-        self.system.prepared_for(layout)?.solve_into(
+        self.system.solve(
+            layout,
             MatRef::from_row_major_slice(self.rhs_rows.as_flattened(), n, 3),
             layout.known_values().as_ref(),
             layout.soft_targets().as_ref(),
+            &self.reference,
             MatMut::from_row_major_slice_mut(self.pos.as_flattened_mut(), n, 3),
         )?;
         Ok(&self.pos)
@@ -497,7 +503,7 @@ impl PreparedMethod for Arap {
             .extend(layout.soft().iter().map(|&(v, w)| (v, 0.5 * w)));
         let k = self.k.as_ref().map_err(Clone::clone)?;
         self.system
-            .rebuild(layout, k, layout.known(), &self.soft_half)?;
+            .rebuild(layout, k, layout.known(), &self.soft_half, Some(0.5))?;
         Ok(())
     }
 
@@ -521,6 +527,10 @@ impl PreparedMethod for Arap {
             self.pos.copy_from_slice(initial);
         } else {
             self.pos.copy_from_slice(&self.rest);
+        }
+        // Projected vertices keep the depth they start the solve with (the gauge).
+        if layout.projection().is_some() {
+            self.reference.clone_from(&self.pos);
         }
         // Warm starts of the first local step: the identity, so that a solve
         // depends on its arguments only.

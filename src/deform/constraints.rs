@@ -5,7 +5,13 @@
 //! - *handles* go to target positions, hard (exact, eliminated) by default or
 //!   soft (a diagonal weight) when a [`Weight`] is given;
 //! - a *region of interest*: vertices outside it are fixed at rest and drop out
-//!   of the system (a handle outside it is an error).
+//!   of the system (a handle outside it is an error);
+//! - *projection constraints* ([`Projection`], docs/algorithms.md §8): sketch
+//!   points in one view that pull the two in-view coordinates of a vertex
+//!   towards a 2D target with a weight, leaving its depth free. Methods solve
+//!   them in the view's frame, where they touch single coordinates (§8.3),
+//!   with a small gauge on the depth of the projected vertices (§5.5) so a
+//!   part whose depth nothing else decides stays where it is.
 //!
 //! [`Layout::resolve`] is the one place where constraints are checked (index
 //! ranges, finite targets, handles inside the ROI); its errors name the entry
@@ -21,6 +27,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use faer::Mat;
+use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
 use crate::mesh::Topology;
@@ -51,6 +58,23 @@ pub struct Constraints {
     pub handle_weight: Option<Weight>,
     /// `None`: every vertex may move. `Some(set)`: only these may.
     pub roi: Option<Vec<u32>>,
+    /// Sketch constraints in one view, if any.
+    pub projection: Option<Projection>,
+}
+
+/// Sketch constraints in one view (docs/algorithms.md §8.1): each point pulls
+/// the two in-view coordinates `(r1·(p − o), r2·(p − o))` of a vertex towards
+/// a 2D target, with energy `w ((r1·(p − o) − u)² + (r2·(p − o) − v)²)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Projection {
+    /// Rows `r1` (u), `r2` (v) and `r3 = r1 × r2` of the view: a rotation.
+    pub axes: [[f64; 3]; 3],
+    /// The world point whose sketch coordinates are (0, 0).
+    pub origin: [f64; 3],
+    /// (vertex, target (u, v), weight). A vertex listed twice takes its last
+    /// entry; a point on a vertex that is held (anchor, hard handle, outside
+    /// the ROI) has no effect.
+    pub points: Vec<(u32, [f64; 2], Weight)>,
 }
 
 /// An entry of [`Constraints`]: its list and its position in that list.
@@ -62,6 +86,8 @@ pub enum ConstraintPart {
     Roi(usize),
     /// `handles[k]`.
     Handle(usize),
+    /// `projection.points[k]`.
+    Projected(usize),
 }
 
 impl std::fmt::Display for ConstraintPart {
@@ -70,6 +96,7 @@ impl std::fmt::Display for ConstraintPart {
             ConstraintPart::Anchor(k) => write!(f, "anchor {k}"),
             ConstraintPart::Roi(k) => write!(f, "roi entry {k}"),
             ConstraintPart::Handle(k) => write!(f, "handle {k}"),
+            ConstraintPart::Projected(k) => write!(f, "projected point {k}"),
         }
     }
 }
@@ -87,7 +114,14 @@ pub enum ConstraintError {
     NonFiniteTarget { handle: usize },
     #[error("handle {handle}: vertex {index} is outside the region of interest")]
     HandleOutsideRoi { handle: usize, index: u32 },
+    #[error("projected point {point}: the target is not finite")]
+    NonFiniteProjection { point: usize },
+    #[error("the projection's axes are not a rotation or its origin is not finite")]
+    NotAView,
 }
+
+/// Relative tolerance of the projection axes' orthonormality.
+const AXES_TOL: f64 = 1e-9;
 
 /// The first entry of `list` that is not a vertex index below `count`, as
 /// (position in `list`, index). The range check [`Layout::resolve`] applies to
@@ -122,6 +156,123 @@ pub struct LayoutKey {
     known: Vec<usize>,
     /// (vertex, weight) of the soft handles, sorted by vertex.
     soft: Vec<(usize, f64)>,
+    /// Bits of the projection's axes, when there is one.
+    view: Option<[u64; 9]>,
+    /// (vertex, weight) of the projected points, sorted by vertex.
+    projected: Vec<(usize, f64)>,
+}
+
+/// A [`Projection`] resolved: the view and the points on vertices that may move.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProjectedLayout {
+    axes: Matrix3<f64>,
+    /// `R o`: camera coordinates of the origin.
+    offset: Vector3<f64>,
+    /// #P (vertex, weight), sorted by vertex, free or soft vertices only.
+    points: Vec<(usize, f64)>,
+    /// #P targets (u, v), aligned with `points`.
+    targets: Vec<[f64; 2]>,
+}
+
+impl ProjectedLayout {
+    /// The view rotation `R` (rows `r1`, `r2`, `r3`): camera coordinates are `R p`.
+    pub fn axes(&self) -> &Matrix3<f64> {
+        &self.axes
+    }
+
+    /// #P (vertex, weight) of the projected points, sorted by vertex.
+    pub fn points(&self) -> &[(usize, f64)] {
+        &self.points
+    }
+
+    /// #P targets (u, v) in sketch coordinates.
+    pub fn targets(&self) -> &[[f64; 2]] {
+        &self.targets
+    }
+
+    /// Target `d` (0: u, 1: v) of point `k` as a camera coordinate of `R p`.
+    pub fn camera_target(&self, k: usize, d: usize) -> f64 {
+        self.targets[k][d] + self.offset[d]
+    }
+
+    /// Sketch coordinates of a world point.
+    pub fn project(&self, p: [f64; 3]) -> [f64; 2] {
+        let c = self.axes * Vector3::from(p);
+        [c.x - self.offset.x, c.y - self.offset.y]
+    }
+
+    /// Depth (camera coordinate 2 of `R p`) of a world point.
+    pub fn depth(&self, p: [f64; 3]) -> f64 {
+        self.axes.row(2).dot(&Vector3::from(p).transpose())
+    }
+
+    /// In-view distance of point `k`'s vertex at `p` from its target.
+    fn error(&self, k: usize, p: [f64; 3]) -> f64 {
+        let [u, v] = self.project(p);
+        let t = self.targets[k];
+        ((u - t[0]).powi(2) + (v - t[1]).powi(2)).sqrt()
+    }
+
+    /// Check `pr` on a mesh of `n` vertices: for each vertex, the entry of
+    /// `pr.points` that applies to it (the last one naming it), if any.
+    fn entries(pr: &Projection, n: usize) -> Result<Vec<Option<usize>>, ConstraintError> {
+        let axes = Matrix3::from_fn(|r, c| pr.axes[r][c]);
+        let orthonormal = (axes * axes.transpose() - Matrix3::identity()).norm() <= AXES_TOL;
+        let origin = Vector3::from(pr.origin);
+        if !(axes.iter().all(|x| x.is_finite())
+            && orthonormal
+            && axes.determinant() > 0.0
+            && origin.iter().all(|x| x.is_finite()))
+        {
+            return Err(ConstraintError::NotAView);
+        }
+        let mut last = vec![None; n];
+        for (k, &(v, t, _)) in pr.points.iter().enumerate() {
+            if v as usize >= n {
+                return Err(ConstraintError::IndexOutOfRange {
+                    part: ConstraintPart::Projected(k),
+                    index: v,
+                    count: n,
+                });
+            }
+            if t.iter().any(|x| !x.is_finite()) {
+                return Err(ConstraintError::NonFiniteProjection { point: k });
+            }
+            last[v as usize] = Some(k);
+        }
+        Ok(last)
+    }
+
+    /// The points of `pr` (per vertex: `entries`) on vertices whose final
+    /// role lets them move.
+    fn new(
+        pr: &Projection,
+        entries: &[Option<usize>],
+        roles: &[Role],
+    ) -> (ProjectedLayout, [u64; 9]) {
+        let axes = Matrix3::from_fn(|r, c| pr.axes[r][c]);
+        let mut points = Vec::new();
+        let mut targets = Vec::new();
+        for (v, k) in entries.iter().enumerate() {
+            if let (Some(k), Role::Free | Role::Soft) = (k, roles[v]) {
+                points.push((v, pr.points[*k].2.get()));
+                targets.push(pr.points[*k].1);
+            }
+        }
+        let mut bits = [0u64; 9];
+        for (b, x) in bits.iter_mut().zip(axes.transpose().iter()) {
+            *b = x.to_bits();
+        }
+        (
+            ProjectedLayout {
+                offset: axes * Vector3::from(pr.origin),
+                axes,
+                points,
+                targets,
+            },
+            bits,
+        )
+    }
 }
 
 /// Source of [`Layout::stamp`]s: every factorization takes a new number.
@@ -148,6 +299,7 @@ pub struct Layout {
     /// #S by 3 targets of `key.soft`.
     soft_targets: Mat<f64>,
     components_at_rest: usize,
+    projection: Option<ProjectedLayout>,
     /// The factorization (see [`new_stamp`]) this layout was found to fit
     /// when it was resolved by a `Deformer`; 0 when unknown.
     stamp: u64,
@@ -215,12 +367,22 @@ impl Layout {
             roles[v as usize] = handle_role;
             target[v as usize] = t;
         }
-        // Unreferenced vertices and components with nothing holding them stay at rest.
+        let projected = c
+            .projection
+            .as_ref()
+            .map(|p| ProjectedLayout::entries(p, n).map(|e| (p, e)))
+            .transpose()?;
+        // Unreferenced vertices and components with nothing holding them
+        // stay at rest; a projected point holds its component (its depth is
+        // gauged).
         let ncomp = topology.component_count();
         let mut held = vec![false; ncomp];
         for (v, r) in roles.iter().enumerate() {
             if let Some(comp) = topology.component_of(v) {
-                if *r != Role::Free {
+                let pulled = projected
+                    .as_ref()
+                    .is_some_and(|(_, e)| e[v].is_some() && *r == Role::Free);
+                if *r != Role::Free || pulled {
                     held[comp] = true;
                 }
             }
@@ -253,16 +415,28 @@ impl Layout {
             }
         });
         let soft_targets = Mat::from_fn(soft.len(), 3, |i, d| target[soft[i].0][d]);
+        let (projection, view) = match projected {
+            Some((p, entries)) => {
+                let (pl, bits) = ProjectedLayout::new(p, &entries, &roles);
+                (Some(pl), Some(bits))
+            }
+            None => (None, None),
+        };
         Ok(Layout {
-            roles,
             key: LayoutKey {
                 vertices: n,
                 known,
                 soft,
+                view,
+                projected: projection
+                    .as_ref()
+                    .map_or_else(Vec::new, |p| p.points.clone()),
             },
+            roles,
             known_values,
             soft_targets,
             components_at_rest,
+            projection,
             stamp: 0,
         })
     }
@@ -307,6 +481,11 @@ impl Layout {
         self.components_at_rest
     }
 
+    /// The projection constraints that apply, if any.
+    pub fn projection(&self) -> Option<&ProjectedLayout> {
+        self.projection.as_ref()
+    }
+
     pub(crate) fn stamp(&self) -> u64 {
         self.stamp
     }
@@ -328,18 +507,29 @@ impl Layout {
 
     /// Largest distance between a constrained vertex and its target, for #V
     /// by 3 `positions` (+∞ when `positions` is shorter than the layout).
+    /// Projected points count by their in-view distance (sketch units).
     pub fn max_error(&self, positions: &[[f64; 3]]) -> f64 {
-        self.prescribed()
+        let positional = self
+            .prescribed()
             .map(|(v, t)| match positions.get(v) {
                 Some(p) => {
                     ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
                 }
                 None => f64::INFINITY,
             })
-            .fold(0.0, f64::max)
+            .fold(0.0, f64::max);
+        let projected = self.projection.as_ref().map_or(0.0, |pl| {
+            pl.points
+                .iter()
+                .enumerate()
+                .map(|(k, &(v, _))| positions.get(v).map_or(f64::INFINITY, |&p| pl.error(k, p)))
+                .fold(0.0, f64::max)
+        });
+        positional.max(projected)
     }
 
-    /// The soft term `Σ_s w_s ‖p_s − t_s‖²` of #V by 3 `positions`
+    /// The soft term `Σ_s w_s ‖p_s − t_s‖²` (plus the projected points'
+    /// `w ‖π(p) − t‖²`) of #V by 3 `positions`
     /// (docs/algorithms.md §1.4), which every method adds to its energy (+∞
     /// when `positions` is shorter than the layout).
     pub fn soft_energy(&self, positions: &[[f64; 3]]) -> f64 {
@@ -351,6 +541,14 @@ impl Layout {
             for (d, x) in p.iter().enumerate() {
                 let r = x - self.soft_targets[(s, d)];
                 e += w * r * r;
+            }
+        }
+        if let Some(pl) = &self.projection {
+            for (k, &(v, w)) in pl.points.iter().enumerate() {
+                let Some(&p) = positions.get(v) else {
+                    return f64::INFINITY;
+                };
+                e += w * pl.error(k, p).powi(2);
             }
         }
         e
@@ -366,6 +564,7 @@ impl PartialEq for Layout {
             && self.known_values == other.known_values
             && self.soft_targets == other.soft_targets
             && self.components_at_rest == other.components_at_rest
+            && self.projection == other.projection
     }
 }
 

@@ -231,7 +231,8 @@ impl PreparedMethod for Laplacian {
             sp += usize::from(in_soft);
         }
         self.mapping = None;
-        self.system.rebuild(layout, &self.q, &known, &soft)?;
+        self.system
+            .rebuild(layout, &self.q, &known, &soft, Some(1.0))?;
         self.mapping = Some(Mapping {
             known_buf: Mat::zeros(known.len(), 3),
             soft_buf: Mat::zeros(soft_rows.len(), 3),
@@ -241,16 +242,16 @@ impl PreparedMethod for Laplacian {
         Ok(())
     }
 
-    /// One back-substitution; `initial`, `iterations` and `tolerance` are not
-    /// used (the energy is quadratic).
+    /// One back-substitution (two with a projection); `iterations` and
+    /// `tolerance` are not used (the energy is quadratic), `initial` only for
+    /// the depth gauge of projected vertices.
     fn solve(
         &mut self,
         layout: &Layout,
-        _initial: &[[f64; 3]],
+        initial: &[[f64; 3]],
         _iterations: usize,
         _tolerance: f64,
     ) -> Result<Solution, DeformError> {
-        let system = self.system.prepared_for(layout)?;
         let p = self.mapping.as_mut().ok_or(SolverError::NotPrepared)?;
         let (known_values, soft_targets) = (layout.known_values(), layout.soft_targets());
         for (row, src) in p.sources.iter().enumerate() {
@@ -267,10 +268,12 @@ impl PreparedMethod for Laplacian {
                 p.soft_buf[(row, d)] = soft_targets[(s, d)];
             }
         }
-        system.solve_into(
+        self.system.solve(
+            layout,
             self.b.as_ref(),
             p.known_buf.as_ref(),
             p.soft_buf.as_ref(),
+            initial,
             self.x.as_mut(),
         )?;
         // E = ‖Lx − δ‖² + w Σ |x_s − t_s|² (the soft term as LSE and ARAP report it).

@@ -42,7 +42,7 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
-use crate::deform::prepared::KeyedSystem;
+use crate::deform::prepared::{KeyedSystem, DEPTH_GAUGE};
 use crate::deform::solver::SparseMatrix;
 use crate::deform::{DeformError, Layout, PreparedMethod, Solution, SolverError, Weights};
 use crate::mesh::{Topology, TriMesh};
@@ -66,9 +66,13 @@ pub struct Lse {
     weights: Weights,
     op: Result<Operator, SolverError>,
     system: KeyedSystem,
-    /// 3#K known unknowns and 3#S soft (unknown, weight) pairs of the prepared layout.
+    /// 3#K known unknowns and 3#S soft (unknown, weight) pairs of the prepared
+    /// layout, then 3 per projected point (its two in-view coordinates and
+    /// the depth gauge).
     known3: Vec<usize>,
     soft3: Vec<(usize, f64)>,
+    /// The prepared layout's view as (coordinate, sign) per camera axis.
+    view_axes: Option<[(usize, f64); 3]>,
     /// Right-hand side (zero), known values, soft targets, solution: one column each.
     b: Mat<f64>,
     known_vals: Mat<f64>,
@@ -252,6 +256,7 @@ impl Lse {
             system: KeyedSystem::default(),
             known3: Vec::new(),
             soft3: Vec::new(),
+            view_axes: None,
             b: Mat::zeros(3 * n, 1),
             known_vals: Mat::zeros(0, 1),
             soft_vals: Mat::zeros(0, 1),
@@ -315,8 +320,28 @@ impl PreparedMethod for Lse {
             self.known3
                 .extend(layout.known().iter().map(|&v| d * n + v));
         }
+        // Projection constraints (docs/algorithms.md §8): the coupled 3n
+        // system has no per-coordinate frame to rotate into, so a view along
+        // coordinate axes (the plane views) is needed; its in-view
+        // coordinates are then single unknowns with the point's weight, and
+        // its depth gets the gauge.
+        self.view_axes = None;
+        if let Some(pl) = layout.projection() {
+            let axes = signed_axes(pl.axes()).ok_or_else(|| {
+                SolverError::Unsupported(
+                    "lse fits sketches drawn in a plane view (xz, xy or yz) only".into(),
+                )
+            })?;
+            let gauge = DEPTH_GAUGE * mean_diagonal(&op.q);
+            for &(v, w) in pl.points() {
+                self.soft3.push((axes[0].0 * n + v, w));
+                self.soft3.push((axes[1].0 * n + v, w));
+                self.soft3.push((axes[2].0 * n + v, gauge));
+            }
+            self.view_axes = Some(axes);
+        }
         self.system
-            .rebuild(layout, &op.q, &self.known3, &self.soft3)?;
+            .rebuild(layout, &op.q, &self.known3, &self.soft3, None)?;
         Ok(())
     }
 
@@ -325,7 +350,7 @@ impl PreparedMethod for Lse {
     fn solve(
         &mut self,
         layout: &Layout,
-        _initial: &[[f64; 3]],
+        initial: &[[f64; 3]],
         _iterations: usize,
         _tolerance: f64,
     ) -> Result<Solution, DeformError> {
@@ -337,8 +362,8 @@ impl PreparedMethod for Lse {
         if self.known_vals.nrows() != 3 * nk {
             self.known_vals = Mat::zeros(3 * nk, 1);
         }
-        if self.soft_vals.nrows() != 3 * ns {
-            self.soft_vals = Mat::zeros(3 * ns, 1);
+        if self.soft_vals.nrows() != self.soft3.len() {
+            self.soft_vals = Mat::zeros(self.soft3.len(), 1);
         }
         for d in 0..3 {
             for p in 0..nk {
@@ -346,6 +371,17 @@ impl PreparedMethod for Lse {
             }
             for s in 0..ns {
                 self.soft_vals[(d * ns + s, 0)] = soft_targets[(s, d)];
+            }
+        }
+        if let (Some(pl), Some(axes)) = (layout.projection(), self.view_axes) {
+            for (k, &(v, _)) in pl.points().iter().enumerate() {
+                let row = 3 * ns + 3 * k;
+                // Camera coordinate e is sign · p[coordinate].
+                for (e, &(_, sign)) in axes.iter().take(2).enumerate() {
+                    self.soft_vals[(row + e, 0)] = sign * pl.camera_target(k, e);
+                }
+                let depth = initial.get(v).map_or(0.0, |p| p[axes[2].0]);
+                self.soft_vals[(row + 2, 0)] = depth;
             }
         }
         system.solve_into(
@@ -360,4 +396,33 @@ impl PreparedMethod for Lse {
         let distortion = self.distortion(&positions);
         Ok(Solution::linear(layout, positions, distortion))
     }
+}
+
+/// The view rotation as (coordinate, sign) per camera axis when each of its
+/// rows is ± a coordinate axis.
+fn signed_axes(r: &nalgebra::Matrix3<f64>) -> Option<[(usize, f64); 3]> {
+    let mut out = [(0, 1.0); 3];
+    for (e, o) in out.iter_mut().enumerate() {
+        let d = (0..3).find(|&d| (r[(e, d)].abs() - 1.0).abs() < 1e-12)?;
+        *o = (d, r[(e, d)].signum());
+    }
+    Some(out)
+}
+
+/// Mean absolute diagonal of a square sparse matrix (1 when empty).
+fn mean_diagonal(q: &SparseMatrix) -> f64 {
+    let n = q.ncols();
+    if n == 0 {
+        return 1.0;
+    }
+    let sum: f64 = (0..n)
+        .map(|c| {
+            q.row_idx_of_col_raw(c)
+                .iter()
+                .zip(q.val_of_col(c))
+                .find(|(&r, _)| r == c)
+                .map_or(0.0, |(_, &v)| v.abs())
+        })
+        .sum();
+    sum / n as f64
 }

@@ -10,16 +10,33 @@
 //! indices for n×n methods, `d·n + v` for the 3n×3n LSE system). A rebuild
 //! whose eliminated set is unchanged only refactorizes numerically on the kept
 //! symbolic analysis (soft weights live on the diagonal).
+//!
+//! With projection constraints (docs/algorithms.md §8.3) a per-coordinate
+//! method is solved in the view's frame: the two in-view coordinates share
+//! one system (the method's soft weights plus the projected points'), depth
+//! gets a second on the same symbolic analysis (the method's soft weights
+//! plus a small gauge on the projected points' depth, §5.5). [`KeyedSystem::solve`]
+//! rotates the right-hand side, the known values and the targets into the
+//! frame, solves both, and rotates back.
+
+use faer::{Mat, MatMut, MatRef};
 
 use crate::deform::constraints::{new_stamp, Layout, LayoutKey};
 use crate::deform::solver::{FactorLayout, FixedQuadratic, SolverError, SparseMatrix};
+
+/// Weight of the depth gauge on each projected vertex, relative to the mean
+/// diagonal of the system: small enough not to bias a fit, large enough that
+/// the gauged system stays well conditioned (its smallest eigenvalue, the
+/// depth translation, is about `DEPTH_GAUGE · #P / #V` of the mean diagonal).
+pub const DEPTH_GAUGE: f64 = 1e-3;
 
 /// A factorized system, the key it answers for and its stamp.
 #[derive(Debug)]
 struct Prepared {
     key: LayoutKey,
     stamp: u64,
-    system: FixedQuadratic,
+    /// One system; or, with a projection, the in-view and the depth system.
+    systems: Vec<FixedQuadratic>,
 }
 
 /// A prepared system and the layout key it answers for.
@@ -63,51 +80,175 @@ impl KeyedSystem {
     }
 
     /// Prepare for `layout` with `known` (sorted) eliminated unknowns and
-    /// `soft` diagonal weights of `q`. Reuses the symbolic analysis when
-    /// `known` is the one already factorized. On error nothing stays prepared.
+    /// `soft` diagonal weights of `q` (the method's soft handles).
+    /// `frame`: `Some(scale)` for a per-coordinate method, whose projection
+    /// constraints are solved in the view frame — their points, weights
+    /// times `scale` (the method's factor between a weight and its diagonal
+    /// entry), join the in-view system, and a depth system is built (see the
+    /// module documentation); `None` for a coupled method, which puts a
+    /// layout's projection into `soft` itself. Reuses the symbolic analysis when `known` is the one
+    /// already factorized. On error nothing stays prepared.
     pub fn rebuild(
         &mut self,
         layout: &Layout,
         q: &SparseMatrix,
         known: &[usize],
         soft: &[(usize, f64)],
+        frame: Option<f64>,
     ) -> Result<(), SolverError> {
-        let system = match self.prepared.take() {
-            Some(Prepared { mut system, .. }) if system.known() == known => {
-                system.set_soft(soft)?;
-                system
+        let soft_scale = frame.unwrap_or(1.0);
+        let projected = frame.and(layout.projection()).map(|p| p.points());
+        let mut in_view = soft.to_vec();
+        if let Some(points) = projected {
+            in_view.extend(points.iter().map(|&(v, w)| (v, soft_scale * w)));
+        }
+        let limit = self.max_factor_bytes.unwrap_or(usize::MAX);
+        let (main, depth) = match self.prepared.take() {
+            Some(Prepared { systems, .. }) if systems[0].known() == known => {
+                let mut it = systems.into_iter();
+                let mut main = it.next().expect("a prepared layout has a system");
+                main.set_soft(&in_view)?;
+                (main, it.next())
             }
             previous => {
                 drop(previous);
                 self.analyses += 1;
-                let limit = self.max_factor_bytes.unwrap_or(usize::MAX);
-                FixedQuadratic::with_layout(q.as_ref(), known, soft, self.layout, limit)?
+                let main =
+                    FixedQuadratic::with_layout(q.as_ref(), known, &in_view, self.layout, limit)?;
+                (main, None)
             }
         };
-        self.factorizations += 1;
+        let mut systems = vec![main];
+        if let Some(points) = projected {
+            let gauge = DEPTH_GAUGE * systems[0].mean_diagonal();
+            let mut depth_soft = soft.to_vec();
+            depth_soft.extend(points.iter().map(|&(v, _)| (v, gauge)));
+            let depth = match depth {
+                Some(mut d) => {
+                    d.set_soft(&depth_soft)?;
+                    d
+                }
+                None => {
+                    systems[0].sibling(&depth_soft, limit.saturating_sub(systems[0].bytes()))?
+                }
+            };
+            systems.push(depth);
+        }
+        self.factorizations += systems.len();
         self.prepared = Some(Prepared {
             key: layout.key().clone(),
             stamp: new_stamp(),
-            system,
+            systems,
         });
         Ok(())
     }
 
-    /// The prepared system, if any.
+    /// The prepared system (the in-view one with a projection), if any.
     pub fn quadratic(&self) -> Option<&FixedQuadratic> {
-        self.prepared.as_ref().map(|p| &p.system)
+        self.prepared.as_ref().map(|p| &p.systems[0])
     }
 
     /// The prepared system for solving `layout`, or
     /// [`SolverError::NotPrepared`] when it was not prepared for its key.
+    /// For a coupled system (no projection: a projected layout needs
+    /// [`solve`](Self::solve)).
     pub fn prepared_for(&mut self, layout: &Layout) -> Result<&mut FixedQuadratic, SolverError> {
         if !self.fits(layout) {
             return Err(SolverError::NotPrepared);
         }
         self.prepared
             .as_mut()
-            .map(|p| &mut p.system)
+            .map(|p| &mut p.systems[0])
             .ok_or(SolverError::NotPrepared)
+    }
+
+    /// Solve a per-coordinate method's prepared system for `layout`: `b` is
+    /// the #V by 3 right-hand side, `known_values` (#K by 3) and
+    /// `soft_targets` (#S by 3) are in the order of the `known` and `soft`
+    /// given to [`rebuild`](Self::rebuild), all in world coordinates; the
+    /// depth gauge pulls projected vertices towards their depth in
+    /// `reference` (#V by 3, the positions the solve starts from). Writes #V
+    /// by 3 world positions into `out`.
+    pub fn solve(
+        &mut self,
+        layout: &Layout,
+        b: MatRef<'_, f64>,
+        known_values: MatRef<'_, f64>,
+        soft_targets: MatRef<'_, f64>,
+        reference: &[[f64; 3]],
+        mut out: MatMut<'_, f64>,
+    ) -> Result<(), SolverError> {
+        if !self.fits(layout) {
+            return Err(SolverError::NotPrepared);
+        }
+        let systems = &mut self
+            .prepared
+            .as_mut()
+            .ok_or(SolverError::NotPrepared)?
+            .systems;
+        let Some(pl) = layout.projection() else {
+            return systems[0].solve_into(b, known_values, soft_targets, out);
+        };
+        let [main, depth] = systems.as_mut_slice() else {
+            return Err(SolverError::NotPrepared);
+        };
+        let r = pl.axes();
+        // Rows of world coordinates into the frame: c = R p.
+        let to_camera = |m: MatRef<'_, f64>| {
+            Mat::from_fn(m.nrows(), 3, |i, e| {
+                (0..3).map(|d| r[(e, d)] * m[(i, d)]).sum::<f64>()
+            })
+        };
+        let (bc, kc, sc) = (
+            to_camera(b),
+            to_camera(known_values),
+            to_camera(soft_targets),
+        );
+        let ns = sc.nrows();
+        let np = pl.points().len();
+        let in_view_targets = Mat::from_fn(ns + np, 2, |i, e| {
+            if i < ns {
+                sc[(i, e)]
+            } else {
+                pl.camera_target(i - ns, e)
+            }
+        });
+        let depth_targets = Mat::from_fn(ns + np, 1, |i, _| {
+            if i < ns {
+                sc[(i, 2)]
+            } else {
+                let v = pl.points()[i - ns].0;
+                reference.get(v).map_or(0.0, |&p| pl.depth(p))
+            }
+        });
+        let mut cam = Mat::zeros(bc.nrows(), 3);
+        main.solve_into(
+            bc.as_ref().subcols(0, 2),
+            kc.as_ref().subcols(0, 2),
+            in_view_targets.as_ref(),
+            cam.as_mut().subcols_mut(0, 2),
+        )?;
+        depth.solve_into(
+            bc.as_ref().subcols(2, 1),
+            kc.as_ref().subcols(2, 1),
+            depth_targets.as_ref(),
+            cam.as_mut().subcols_mut(2, 1),
+        )?;
+        if out.nrows() != cam.nrows() || out.ncols() != 3 {
+            return Err(SolverError::Shape(format!(
+                "the output is {} by {}; expected {} by 3",
+                out.nrows(),
+                out.ncols(),
+                cam.nrows()
+            )));
+        }
+        // Back to world coordinates: p = Rᵀ c.
+        for i in 0..cam.nrows() {
+            for d in 0..3 {
+                out[(i, d)] = (0..3).map(|e| r[(e, d)] * cam[(i, e)]).sum();
+            }
+        }
+        Ok(())
     }
 
     /// Symbolic analyses so far (each new eliminated set).
@@ -120,13 +261,18 @@ impl KeyedSystem {
         self.factorizations
     }
 
-    /// Bytes of the prepared system as the memory limit counts them.
+    /// Bytes of the prepared systems as the memory limit counts them.
     pub fn bytes(&self) -> usize {
-        self.quadratic().map_or(0, FixedQuadratic::bytes)
+        self.prepared
+            .as_ref()
+            .map_or(0, |p| p.systems.iter().map(FixedQuadratic::bytes).sum())
     }
 
-    /// Stored values of the factor (nnz(L) for a simplicial factor), 0 before a rebuild.
+    /// Stored values of the factors (nnz(L) for a simplicial factor), 0
+    /// before a rebuild.
     pub fn factor_len(&self) -> usize {
-        self.quadratic().map_or(0, FixedQuadratic::factor_len)
+        self.prepared.as_ref().map_or(0, |p| {
+            p.systems.iter().map(FixedQuadratic::factor_len).sum()
+        })
     }
 }

@@ -38,6 +38,8 @@ pub enum SolverError {
     NotPositiveDefinite,
     #[error("sparse matrix construction failed: {0}")]
     Construction(String),
+    #[error("{0}")]
+    Unsupported(String),
     #[error("the solution is not finite")]
     NonFinite,
     /// The prepared system would need more memory than allowed: factor
@@ -356,6 +358,51 @@ impl FixedQuadratic {
         };
         this.set_soft(soft)?;
         Ok(this)
+    }
+
+    /// A second system on the same known set, pattern and symbolic analysis
+    /// with its own soft set (and its own numeric factor): the depth system of
+    /// a projection, whose soft weights differ from the in-view ones. Refused
+    /// ([`SolverError::TooLarge`]) when it would need more than
+    /// `max_factor_bytes`.
+    pub fn sibling(
+        &self,
+        soft: &[(usize, f64)],
+        max_factor_bytes: usize,
+    ) -> Result<Self, SolverError> {
+        let needed = self.bytes();
+        if needed > max_factor_bytes {
+            return Err(SolverError::TooLarge {
+                needed,
+                limit: max_factor_bytes,
+            });
+        }
+        let mut twin = FixedQuadratic {
+            n: self.n,
+            known: self.known.clone(),
+            local: self.local.clone(),
+            free: self.free.clone(),
+            base: self.base.clone(),
+            system: self.system.clone(),
+            diag_pos: self.diag_pos.clone(),
+            coupling: self.coupling.clone(),
+            soft: Vec::new(),
+            factor: Cholesky::allocate(self.factor.symbolic.clone()),
+            rhs: Mat::zeros(self.free.len(), 0),
+        };
+        twin.set_soft(soft)?;
+        Ok(twin)
+    }
+
+    /// Mean of the diagonal of `Q_uu` (the scale a gauge weight is taken
+    /// relative to); 1 when there is no free unknown.
+    pub fn mean_diagonal(&self) -> f64 {
+        let vals = self.base.val();
+        let n = self.diag_pos.len();
+        if n == 0 {
+            return 1.0;
+        }
+        self.diag_pos.iter().map(|&p| vals[p].abs()).sum::<f64>() / n as f64
     }
 
     /// Replace the soft set and weights: numeric refactorization only, the

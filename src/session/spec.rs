@@ -287,6 +287,7 @@ pub fn constraints(
             .collect(),
         handle_weight: weight,
         roi: roi.map(|r| r.to_vec()),
+        projection: None,
     }
 }
 
@@ -335,6 +336,7 @@ pub fn constraint_error(
                 }
                 ConstraintPart::Anchor(k) => Location::Anchors(SelectorPart::Vertex(k)),
                 ConstraintPart::Roi(k) => Location::Roi(SelectorPart::Vertex(k)),
+                ConstraintPart::Projected(_) => Location::Handles,
             };
             Error::IndexOutOfRange {
                 index: index as u64,
@@ -347,6 +349,9 @@ pub fn constraint_error(
             "the target positions are not finite",
             target_of(locate(handles, handle).0),
         ),
+        ConstraintError::NonFiniteProjection { .. } | ConstraintError::NotAView => {
+            Error::Internal(detail)
+        }
         ConstraintError::HandleOutsideRoi { handle, index } => {
             let (i, _) = locate(handles, handle);
             Error::Conflict {
