@@ -11,10 +11,14 @@
 //! - [`laplacian`]: naive Laplacian editing, uniform or cotangent weights;
 //! - [`lse`]: Laplacian surface editing with linearised similarity transforms
 //!   (Sorkine et al. 2004), a coupled 3n×3n system;
-//! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa 2007).
+//! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa 2007);
+//! - [`gradient`]: deformation gradients in Poisson form with per-face target
+//!   transformations (Sumner & Popović 2004; Botsch et al. 2006;
+//!   docs/algorithms.md §5).
 
 pub mod arap;
 pub mod constraints;
+pub mod gradient;
 pub mod laplacian;
 pub mod lse;
 pub mod operators;
@@ -37,6 +41,7 @@ pub enum Method {
     Laplacian,
     Lse,
     Arap,
+    Gradient,
 }
 
 /// Edge weights of the Laplacian.
@@ -129,6 +134,7 @@ pub fn build_method(
             params.iterations,
             params.tolerance,
         )),
+        Method::Gradient => Box::new(gradient::Gradient::new(mesh, topology)),
     }
 }
 

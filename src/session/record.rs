@@ -64,6 +64,7 @@ pub fn method_name(m: Method) -> &'static str {
         Method::Laplacian => "laplacian",
         Method::Lse => "lse",
         Method::Arap => "arap",
+        Method::Gradient => "gradient",
     }
 }
 

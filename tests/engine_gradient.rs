@@ -1,0 +1,439 @@
+//! The deformation-gradient method in Poisson form (docs/algorithms.md §5):
+//! the tests of §5 on the bumpy strip of `tests/oracle/numpy/t4_defgrad.py`,
+//! the Sumner–Popović fourth-vertex formulation (both frames) written here as
+//! a dense oracle, the §5.5 depth gauge and the §13 invariance row.
+
+use std::sync::Arc;
+
+use deformd::deform::gradient::{AxisConstraints, Gradient, DEFAULT_GAUGE};
+use deformd::deform::operators::face_areas;
+use deformd::deform::{
+    Constraints, DeformError, Deformer, Layout, Method, Params, PreparedMethod, SolverError,
+};
+use deformd::mesh::{Topology, TriMesh};
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Unit, Vector3};
+
+mod oracle;
+
+/// Deterministic pseudo-random numbers in [-1, 1).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+}
+
+/// `grid(12, 4, 6.0, 2.0, 0.2)` of `t4_defgrad.py`: 65 vertices, 96 faces.
+fn strip() -> TriMesh {
+    oracle::grid(12, 4, 6.0, 2.0, 0.2)
+}
+
+/// The oracle's handles: x < 0.3 or x > 5.7 (the two end columns).
+fn strip_handles(mesh: &TriMesh) -> Vec<u32> {
+    (0..mesh.positions.len() as u32)
+        .filter(|&v| !(0.3..=5.7).contains(&mesh.positions[v as usize][0]))
+        .collect()
+}
+
+fn rot(axis: [f64; 3], angle: f64) -> Matrix3<f64> {
+    Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::from(axis)), angle).into_inner()
+}
+
+fn apply(r: &Matrix3<f64>, t: [f64; 3], p: [f64; 3]) -> [f64; 3] {
+    let q = r * Vector3::from(p) + Vector3::from(t);
+    [q.x, q.y, q.z]
+}
+
+/// Per-face targets `Rx(0.3 sin f) (I + 0.1 noise)` as in `t4_defgrad.py`.
+fn random_targets(m: usize, seed: u64) -> Vec<Matrix3<f64>> {
+    let mut rng = Rng(seed);
+    (0..m)
+        .map(|f| {
+            let noise = Matrix3::from_fn(|_, _| 0.1 * rng.next());
+            rot([1.0, 0.0, 0.0], 0.3 * (f as f64).sin()) * (Matrix3::identity() + noise)
+        })
+        .collect()
+}
+
+fn gradient_on(mesh: &TriMesh) -> Gradient {
+    Gradient::new(mesh, &Topology::build(mesh))
+}
+
+/// Prepare and solve `c` through the `PreparedMethod` interface.
+fn solve(g: &mut Gradient, mesh: &TriMesh, c: &Constraints) -> Vec<[f64; 3]> {
+    let layout = Layout::resolve(&mesh.positions, &Topology::build(mesh), c).unwrap();
+    g.prepare(&layout).unwrap();
+    let s = g.solve(&layout, &mesh.positions).unwrap();
+    assert!(s.positions.iter().flatten().all(|x| x.is_finite()));
+    s.positions
+}
+
+fn handles(mesh: &TriMesh, vs: &[u32], f: impl Fn([f64; 3]) -> [f64; 3]) -> Vec<(u32, [f64; 3])> {
+    vs.iter()
+        .map(|&v| (v, f(mesh.positions[v as usize])))
+        .collect()
+}
+
+fn hard(h: Vec<(u32, [f64; 3])>) -> Constraints {
+    Constraints {
+        handles: h,
+        ..Default::default()
+    }
+}
+
+fn soft(h: Vec<(u32, [f64; 3])>, w: f64) -> Constraints {
+    Constraints {
+        handles: h,
+        handle_weight: Some(w),
+        ..Default::default()
+    }
+}
+
+/// Soft constraints on the coordinates in `coords` only.
+fn soft_axes(h: &[(u32, [f64; 3])], w: f64, coords: &[usize]) -> [AxisConstraints; 3] {
+    std::array::from_fn(|d| AxisConstraints {
+        fixed: Vec::new(),
+        soft: if coords.contains(&d) {
+            h.iter().map(|&(v, t)| (v, t[d], w)).collect()
+        } else {
+            Vec::new()
+        },
+    })
+}
+
+/// Which 3×3 rest frame the fourth-vertex oracle uses.
+#[derive(Clone, Copy)]
+enum Frame4 {
+    /// Sumner & Popović: `(v2 − v1, v3 − v1, v4 − v1)`.
+    Sumner,
+    /// Thesis eq. 4.2/4.3: `(v4 − v1, v4 − v2, v4 − v3)`.
+    Thesis,
+}
+
+/// The fourth-vertex formulation, solved densely (docs/algorithms.md §5.1–5.2;
+/// `t4_defgrad.py`'s `solve`): per coordinate d, unknowns the #V vertices and
+/// the #F fourth vertices, rows `√ψ_f (Ṽ_f V_f⁻¹)[d, k] = √ψ_f T_f[d, k]`,
+/// soft positional rows `√β (x_h − c_h)` on the coordinates in `coords`, and
+/// `√reg (x_v − rest_v)` on the other coordinates. Returns #V by 3.
+#[allow(clippy::too_many_arguments)]
+fn fourth_vertex_oracle(
+    mesh: &TriMesh,
+    targets: &[Matrix3<f64>],
+    psi: &[f64],
+    frame: Frame4,
+    handles: &[(u32, [f64; 3])],
+    beta: f64,
+    coords: &[usize],
+    reg: f64,
+) -> Vec<[f64; 3]> {
+    let p = |i: u32| Vector3::from(mesh.positions[i as usize]);
+    let n = mesh.positions.len();
+    let m = mesh.triangles.len();
+    let u = n + m;
+    let mut out = vec![[0.0; 3]; n];
+    for d in 0..3 {
+        let mut rows: Vec<(Vec<(usize, f64)>, f64)> = Vec::new();
+        for (f, t) in mesh.triangles.iter().enumerate() {
+            let (a, b, c) = (p(t[0]), p(t[1]), p(t[2]));
+            let cr = (b - a).cross(&(c - a));
+            let v4 = a + cr / cr.norm().sqrt();
+            let q = n + f;
+            let (cols, vm) = match frame {
+                Frame4::Sumner => (
+                    [
+                        (t[1] as usize, t[0] as usize),
+                        (t[2] as usize, t[0] as usize),
+                        (q, t[0] as usize),
+                    ],
+                    Matrix3::from_columns(&[b - a, c - a, v4 - a]),
+                ),
+                Frame4::Thesis => (
+                    [(q, t[0] as usize), (q, t[1] as usize), (q, t[2] as usize)],
+                    Matrix3::from_columns(&[v4 - a, v4 - b, v4 - c]),
+                ),
+            };
+            let vi = vm.try_inverse().unwrap();
+            let w = psi[f].sqrt();
+            for k in 0..3 {
+                let entries = (0..3)
+                    .flat_map(|j| {
+                        let (plus, minus) = cols[j];
+                        [(plus, w * vi[(j, k)]), (minus, -w * vi[(j, k)])]
+                    })
+                    .collect();
+                rows.push((entries, w * targets[f][(d, k)]));
+            }
+        }
+        if coords.contains(&d) {
+            for &(v, c) in handles {
+                rows.push((vec![(v as usize, beta.sqrt())], beta.sqrt() * c[d]));
+            }
+        } else if reg > 0.0 {
+            for v in 0..n {
+                rows.push((vec![(v, reg.sqrt())], reg.sqrt() * mesh.positions[v][d]));
+            }
+        }
+        let mut ata = DMatrix::<f64>::zeros(u, u);
+        let mut atb = DVector::<f64>::zeros(u);
+        for (entries, rhs) in &rows {
+            for &(i, a) in entries {
+                atb[i] += a * rhs;
+                for &(j, b) in entries {
+                    ata[(i, j)] += a * b;
+                }
+            }
+        }
+        let x = ata
+            .cholesky()
+            .expect("the oracle system is SPD")
+            .solve(&atb);
+        for v in 0..n {
+            out[v][d] = x[v];
+        }
+    }
+    out
+}
+
+// §5 test 1 and the §13 row "zero displacement → rest".
+#[test]
+fn identity_targets_and_rest_handles_give_rest() {
+    let mesh = strip();
+    let h = strip_handles(&mesh);
+    let tol = 1e-9 * oracle::diag(&mesh.positions);
+    let mut g = gradient_on(&mesh);
+    for c in [
+        hard(handles(&mesh, &h, |p| p)),
+        soft(handles(&mesh, &h, |p| p), 1.0),
+    ] {
+        let x = solve(&mut g, &mesh, &c);
+        assert!(oracle::max_err(&x, &mesh.positions) < tol);
+    }
+    // Through the Deformer (the `build_method` arm).
+    let mut d = Deformer::new(
+        Arc::new(mesh.clone()),
+        Arc::new(Topology::build(&mesh)),
+        Params {
+            method: Method::Gradient,
+            ..Params::default()
+        },
+    );
+    let out = d.deform(&hard(handles(&mesh, &h, |p| p))).unwrap();
+    assert!(oracle::max_err(&out.solution.positions, &mesh.positions) < tol);
+    assert!(
+        out.solution.energy.unwrap() < 1e-20,
+        "{:?}",
+        out.solution.energy
+    );
+}
+
+// §5 test 2: T_f = R everywhere, handles at R p + t → R V + t.
+#[test]
+fn rotated_targets_and_rigid_handles_give_the_rigid_motion() {
+    let mesh = strip();
+    let h = strip_handles(&mesh);
+    let r = rot([1.0, 0.0, 0.0], 1.1);
+    let t = [2.0, 3.0, -1.0];
+    let want: Vec<[f64; 3]> = mesh.positions.iter().map(|&p| apply(&r, t, p)).collect();
+    let tol = 1e-9 * oracle::diag(&mesh.positions);
+    let mut g = gradient_on(&mesh);
+    g.set_face_targets(&vec![r; mesh.triangles.len()]).unwrap();
+    for c in [
+        hard(handles(&mesh, &h, |p| apply(&r, t, p))),
+        soft(handles(&mesh, &h, |p| apply(&r, t, p)), 1.0),
+    ] {
+        let x = solve(&mut g, &mesh, &c);
+        let e = oracle::max_err(&x, &want);
+        assert!(e < tol, "{e}");
+    }
+    // Identity targets with the same handles do not give the rigid motion.
+    g.set_face_targets(&vec![Matrix3::identity(); mesh.triangles.len()])
+        .unwrap();
+    let x = solve(
+        &mut g,
+        &mesh,
+        &hard(handles(&mesh, &h, |p| apply(&r, t, p))),
+    );
+    assert!(oracle::max_err(&x, &want) > 0.1);
+}
+
+// §5 test 3 and the §13 row "translation → exact".
+#[test]
+fn translated_handles_give_the_exact_translation() {
+    let mesh = strip();
+    let h = strip_handles(&mesh);
+    let t = [2.0, 3.0, -1.0];
+    let moved = |p: [f64; 3]| [p[0] + t[0], p[1] + t[1], p[2] + t[2]];
+    let want: Vec<[f64; 3]> = mesh.positions.iter().map(|&p| moved(p)).collect();
+    let tol = 1e-9 * oracle::diag(&mesh.positions);
+    let mut g = gradient_on(&mesh);
+    for c in [
+        soft(handles(&mesh, &h, moved), 0.01),
+        hard(handles(&mesh, &h, moved)),
+    ] {
+        let x = solve(&mut g, &mesh, &c);
+        assert!(oracle::max_err(&x, &want) < tol);
+    }
+    let mut d = Deformer::new(
+        Arc::new(mesh.clone()),
+        Arc::new(Topology::build(&mesh)),
+        Params {
+            method: Method::Gradient,
+            ..Params::default()
+        },
+    );
+    let out = d.deform(&hard(handles(&mesh, &h, moved))).unwrap();
+    assert!(oracle::max_err(&out.solution.positions, &want) < tol);
+    assert_eq!(out.max_constraint_error, 0.0);
+}
+
+// §5 test 4: the thesis frame and the Sumner frame give the same solution.
+#[test]
+fn thesis_frame_equals_sumner_frame() {
+    let mesh = strip();
+    let h = handles(&mesh, &strip_handles(&mesh), |p| p);
+    let tr = random_targets(mesh.triangles.len(), 3);
+    let ones = vec![1.0; mesh.triangles.len()];
+    let all = [0, 1, 2];
+    let a = fourth_vertex_oracle(&mesh, &tr, &ones, Frame4::Sumner, &h, 5.0, &all, 0.0);
+    let b = fourth_vertex_oracle(&mesh, &tr, &ones, Frame4::Thesis, &h, 5.0, &all, 0.0);
+    let e = oracle::max_err(&a, &b);
+    assert!(e < 1e-10, "{e}");
+    // The targets matter: the solution is not the rest mesh.
+    assert!(oracle::max_err(&a, &mesh.positions) > 1e-2);
+}
+
+// §5 test 5: the fourth-vertex formulation equals the Poisson form, ψ = area and ψ = 1.
+#[test]
+fn fourth_vertex_formulation_equals_poisson_form() {
+    let mesh = strip();
+    let topo = Topology::build(&mesh);
+    let hv = strip_handles(&mesh);
+    let h = handles(&mesh, &hv, |p| p);
+    let tr = random_targets(mesh.triangles.len(), 7);
+    let beta = 3.0;
+    for psi in [face_areas(&mesh), vec![1.0; mesh.triangles.len()]] {
+        let mut g = Gradient::with_face_weights(&mesh, &topo, &psi).unwrap();
+        g.set_face_targets(&tr).unwrap();
+        let x = solve(&mut g, &mesh, &soft(h.clone(), beta));
+        for frame in [Frame4::Sumner, Frame4::Thesis] {
+            let o = fourth_vertex_oracle(&mesh, &tr, &psi, frame, &h, beta, &[0, 1, 2], 0.0);
+            let e = oracle::max_err(&x, &o);
+            assert!(e < 1e-8, "{e}");
+        }
+    }
+}
+
+// GᵀΨG with ψ = area is the negated cotangent Laplacian (docs/algorithms.md §1.2, §5.3).
+#[test]
+fn area_weighted_system_is_minus_cot_laplacian() {
+    let mesh = strip();
+    let g = gradient_on(&mesh);
+    let k = g.system_matrix().as_ref().to_dense();
+    let l = deformd::deform::operators::cotangent_laplacian(&mesh, false)
+        .as_ref()
+        .to_dense();
+    let n = mesh.positions.len();
+    for i in 0..n {
+        for j in 0..n {
+            assert!((k[(i, j)] + l[(i, j)]).abs() < 1e-12, "({i},{j})");
+        }
+    }
+}
+
+// §5 test 6 / §5.5: constraints on x and z only.
+#[test]
+fn two_coordinate_constraints_need_the_depth_gauge() {
+    let mesh = strip();
+    let h = handles(&mesh, &strip_handles(&mesh), |p| p);
+    let tr = random_targets(mesh.triangles.len(), 3);
+    let mut g = gradient_on(&mesh);
+    g.set_face_targets(&tr).unwrap();
+    let axes = soft_axes(&h, 5.0, &[0, 2]);
+    let e = g.solve_axes(&axes, &mesh.positions).unwrap_err();
+    assert_eq!(e, DeformError::Solver(SolverError::NotPositiveDefinite));
+
+    g.set_gauge(Some(DEFAULT_GAUGE));
+    let x = g.solve_axes(&axes, &mesh.positions).unwrap().positions;
+    assert!(x.iter().flatten().all(|c| c.is_finite()));
+    let n = mesh.positions.len() as f64;
+    let mean_y = |p: &[[f64; 3]]| p.iter().map(|q| q[1]).sum::<f64>() / n;
+    let shift = (mean_y(&x) - mean_y(&mesh.positions)).abs();
+    assert!(shift < 1e-6, "y-centroid moved by {shift}");
+    // x and z do not see the gauge: they equal an all-coordinate solve's.
+    let full = g
+        .solve_axes(&soft_axes(&h, 5.0, &[0, 1, 2]), &mesh.positions)
+        .unwrap();
+    for (a, b) in x.iter().zip(&full.positions) {
+        assert!((a[0] - b[0]).abs() < 1e-12 && (a[2] - b[2]).abs() < 1e-12);
+    }
+    assert_eq!(g.systems(), 1);
+    // y is the fourth-vertex oracle's regularised y (its reg differs; both → the same limit).
+    let psi = face_areas(&mesh);
+    let o = fourth_vertex_oracle(&mesh, &tr, &psi, Frame4::Sumner, &h, 5.0, &[0, 2], 1e-8);
+    let ey = x
+        .iter()
+        .zip(&o)
+        .map(|(a, b)| (a[1] - b[1]).abs())
+        .fold(0.0, f64::max);
+    assert!(ey < 1e-6, "{ey}");
+    // The gauge holds y where `current` has it.
+    let lifted: Vec<[f64; 3]> = mesh
+        .positions
+        .iter()
+        .map(|p| [p[0], p[1] + 4.0, p[2]])
+        .collect();
+    let y = g.solve_axes(&axes, &lifted).unwrap().positions;
+    assert!((mean_y(&y) - mean_y(&lifted)).abs() < 1e-6);
+    // Two distinct systems: x/z share one, y has its own.
+    assert_eq!(g.systems(), 2);
+}
+
+// §5 test 9: no positional constraint at all.
+#[test]
+fn no_positional_constraint_is_singular() {
+    let mesh = strip();
+    let mut g = gradient_on(&mesh);
+    let none: [AxisConstraints; 3] = Default::default();
+    let e = g.solve_axes(&none, &mesh.positions).unwrap_err();
+    assert_eq!(e, DeformError::Solver(SolverError::NotPositiveDefinite));
+    assert_eq!(g.prepare_axes(&none).unwrap_err(), e);
+    // Through the Deformer, the constraint policy holds an unconstrained part at rest.
+    let mut d = Deformer::new(
+        Arc::new(mesh.clone()),
+        Arc::new(Topology::build(&mesh)),
+        Params {
+            method: Method::Gradient,
+            ..Params::default()
+        },
+    );
+    let out = d.deform(&Constraints::default()).unwrap();
+    assert_eq!(out.solution.positions, mesh.positions);
+}
+
+// New targets change only the right-hand side.
+#[test]
+fn new_targets_reuse_the_factorization() {
+    let mesh = strip();
+    let h = handles(&mesh, &strip_handles(&mesh), |p| p);
+    let mut g = gradient_on(&mesh);
+    let c = soft(h, 2.0);
+    solve(&mut g, &mesh, &c);
+    assert_eq!(g.factorizations(), 1);
+    let tr = random_targets(mesh.triangles.len(), 11);
+    g.set_face_targets(&tr).unwrap();
+    let x = solve(&mut g, &mesh, &c);
+    assert_eq!(g.factorizations(), 1);
+    let mut fresh = gradient_on(&mesh);
+    fresh.set_face_targets(&tr).unwrap();
+    assert!(oracle::max_err(&x, &solve(&mut fresh, &mesh, &c)) < 1e-12);
+    assert!(oracle::max_err(&x, &mesh.positions) > 1e-2);
+    // Wrong count and non-finite targets are refused and change nothing.
+    assert!(g.set_face_targets(&tr[1..]).is_err());
+    let mut bad = tr.clone();
+    bad[5][(1, 1)] = f64::NAN;
+    assert!(g.set_face_targets(&bad).is_err());
+    assert_eq!(g.face_targets(), &tr[..]);
+}
