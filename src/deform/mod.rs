@@ -13,9 +13,11 @@
 //!   (Sorkine et al. 2004), a coupled 3n×3n system;
 //! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa 2007);
 //! - [`gradient`]: deformation gradients in Poisson form with per-face target
-//!   transformations (Sumner & Popović 2004; Botsch et al. 2006;
+//!   transformations (Sumner & Popović 2004; Botsch et al. 2006), whose
+//!   rotations [`rotation_field`] propagates from anchors (Popa et al. 2006;
 //!   docs/algorithms.md §5).
 
+pub mod anchor_rotation;
 pub mod arap;
 pub mod constraints;
 pub mod gradient;
@@ -23,6 +25,7 @@ pub mod laplacian;
 pub mod lse;
 pub mod operators;
 pub mod prepared;
+pub mod rotation_field;
 pub mod solver;
 
 use std::sync::Arc;
