@@ -89,8 +89,7 @@ impl Case {
         Constraints {
             anchors: self.fixed.clone(),
             handles: s.targets.clone(),
-            handle_weight: None,
-            roi: None,
+            ..Constraints::default()
         }
     }
 }

@@ -334,8 +334,7 @@ async fn http_answers_equal_the_library() {
                     )
                 })
                 .collect(),
-            handle_weight: None,
-            roi: None,
+            ..Constraints::default()
         };
         let lib = d.deform(&c).unwrap();
         let diff = max_diff(&http, &lib.solution.positions);

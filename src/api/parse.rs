@@ -238,16 +238,6 @@ pub fn session_create(v: &Value, limits: &Limits) -> Result<SessionSpec, ApiErro
     let defaults = Params::default();
     let method = match present(o, "method") {
         None => defaults.method,
-        Some(m) if m.as_str() == Some("gradient") => {
-            return Err(ApiError::invalid(
-                "method-not-implemented",
-                format!(
-                    "method \"gradient\" is part of the contract but not implemented in this release; use {}",
-                    Method::names()
-                ),
-                "/method",
-            ))
-        }
         Some(m) => named(m, "/method", "method", Method::from_name, Method::names)?,
     };
     let weights = match present(o, "weights") {
@@ -426,7 +416,13 @@ mod tests {
         assert_eq!(s.method, Method::Lse);
         assert!(matches!(s.anchors, Some(Selector::Box { .. })));
         assert_eq!(
-            field(session_create(&json!({"template": "bar", "method": "gradient"})).unwrap_err()),
+            session_create(&json!({"template": "bar", "method": "gradient"}))
+                .unwrap()
+                .method,
+            Method::Gradient
+        );
+        assert_eq!(
+            field(session_create(&json!({"template": "bar", "method": "poisson"})).unwrap_err()),
             "/method"
         );
         assert_eq!(

@@ -60,6 +60,10 @@ pub struct Constraints {
     pub roi: Option<Vec<u32>>,
     /// Sketch constraints in one view, if any.
     pub projection: Option<Projection>,
+    /// Groups of vertices with a known rotation, from which the `gradient`
+    /// method propagates its per-face target rotations (docs/algorithms.md
+    /// §5.4; other methods ignore them). Empty: identity targets.
+    pub rotations: Vec<(Vec<u32>, Matrix3<f64>)>,
 }
 
 /// Sketch constraints in one view (docs/algorithms.md §8.1): each point pulls
@@ -88,6 +92,8 @@ pub enum ConstraintPart {
     Handle(usize),
     /// `projection.points[k]`.
     Projected(usize),
+    /// A vertex of `rotations[k]`.
+    RotationGroup(usize),
 }
 
 impl std::fmt::Display for ConstraintPart {
@@ -97,6 +103,7 @@ impl std::fmt::Display for ConstraintPart {
             ConstraintPart::Roi(k) => write!(f, "roi entry {k}"),
             ConstraintPart::Handle(k) => write!(f, "handle {k}"),
             ConstraintPart::Projected(k) => write!(f, "projected point {k}"),
+            ConstraintPart::RotationGroup(k) => write!(f, "rotation group {k}"),
         }
     }
 }
@@ -118,6 +125,8 @@ pub enum ConstraintError {
     NonFiniteProjection { point: usize },
     #[error("the projection's axes are not a rotation or its origin is not finite")]
     NotAView,
+    #[error("rotation group {group}: the matrix is not a rotation")]
+    NotARotation { group: usize },
 }
 
 /// Relative tolerance of the projection axes' orthonormality.
@@ -160,6 +169,8 @@ pub struct LayoutKey {
     view: Option<[u64; 9]>,
     /// (vertex, weight) of the projected points, sorted by vertex.
     projected: Vec<(usize, f64)>,
+    /// Vertices whose depth is gauged.
+    gauged: Vec<usize>,
 }
 
 /// A [`Projection`] resolved: the view and the points on vertices that may move.
@@ -172,6 +183,9 @@ pub struct ProjectedLayout {
     points: Vec<(usize, f64)>,
     /// #P targets (u, v), aligned with `points`.
     targets: Vec<[f64; 2]>,
+    /// One projected vertex per component that nothing but projected points
+    /// holds: its depth is gauged.
+    gauge: Vec<usize>,
 }
 
 impl ProjectedLayout {
@@ -188,6 +202,14 @@ impl ProjectedLayout {
     /// #P targets (u, v) in sketch coordinates.
     pub fn targets(&self) -> &[[f64; 2]] {
         &self.targets
+    }
+
+    /// Vertices whose depth is gauged: one per component that nothing but
+    /// projected points holds. A single vertex fixes the component's depth
+    /// translation, the null space of every method's depth system, without
+    /// biasing the shape (docs/algorithms.md §5.5).
+    pub fn gauge(&self) -> &[usize] {
+        &self.gauge
     }
 
     /// Target `d` (0: u, 1: v) of point `k` as a camera coordinate of `R p`.
@@ -249,6 +271,7 @@ impl ProjectedLayout {
         pr: &Projection,
         entries: &[Option<usize>],
         roles: &[Role],
+        gauge: Vec<usize>,
     ) -> (ProjectedLayout, [u64; 9]) {
         let axes = Matrix3::from_fn(|r, c| pr.axes[r][c]);
         let mut points = Vec::new();
@@ -269,6 +292,7 @@ impl ProjectedLayout {
                 axes,
                 points,
                 targets,
+                gauge,
             },
             bits,
         )
@@ -300,6 +324,8 @@ pub struct Layout {
     soft_targets: Mat<f64>,
     components_at_rest: usize,
     projection: Option<ProjectedLayout>,
+    /// The constraints' rotation groups (right-hand side only).
+    rotations: Vec<(Vec<u32>, Matrix3<f64>)>,
     /// The factorization (see [`new_stamp`]) this layout was found to fit
     /// when it was resolved by a `Deformer`; 0 when unknown.
     stamp: u64,
@@ -367,6 +393,12 @@ impl Layout {
             roles[v as usize] = handle_role;
             target[v as usize] = t;
         }
+        for (g, (set, r)) in c.rotations.iter().enumerate() {
+            check_indices(set, n).map_err(out_of_range(ConstraintPart::RotationGroup))?;
+            if !crate::deform::rotation_field::is_rotation(r) {
+                return Err(ConstraintError::NotARotation { group: g });
+            }
+        }
         let projected = c
             .projection
             .as_ref()
@@ -377,14 +409,28 @@ impl Layout {
         // gauged).
         let ncomp = topology.component_count();
         let mut held = vec![false; ncomp];
+        // Per component held by projected points only: its first one.
+        let mut gauge_of = vec![None; ncomp];
         for (v, r) in roles.iter().enumerate() {
             if let Some(comp) = topology.component_of(v) {
                 let pulled = projected
                     .as_ref()
                     .is_some_and(|(_, e)| e[v].is_some() && *r == Role::Free);
-                if *r != Role::Free || pulled {
+                if *r != Role::Free {
                     held[comp] = true;
+                } else if pulled && gauge_of[comp].is_none() {
+                    gauge_of[comp] = Some(v);
                 }
+            }
+        }
+        let mut gauge: Vec<usize> = (0..ncomp)
+            .filter(|&k| !held[k])
+            .filter_map(|k| gauge_of[k])
+            .collect();
+        gauge.sort_unstable();
+        for &v in &gauge {
+            if let Some(comp) = topology.component_of(v) {
+                held[comp] = true;
             }
         }
         for (v, r) in roles.iter_mut().enumerate() {
@@ -417,7 +463,7 @@ impl Layout {
         let soft_targets = Mat::from_fn(soft.len(), 3, |i, d| target[soft[i].0][d]);
         let (projection, view) = match projected {
             Some((p, entries)) => {
-                let (pl, bits) = ProjectedLayout::new(p, &entries, &roles);
+                let (pl, bits) = ProjectedLayout::new(p, &entries, &roles, gauge);
                 (Some(pl), Some(bits))
             }
             None => (None, None),
@@ -431,12 +477,16 @@ impl Layout {
                 projected: projection
                     .as_ref()
                     .map_or_else(Vec::new, |p| p.points.clone()),
+                gauged: projection
+                    .as_ref()
+                    .map_or_else(Vec::new, |p| p.gauge.clone()),
             },
             roles,
             known_values,
             soft_targets,
             components_at_rest,
             projection,
+            rotations: c.rotations.clone(),
             stamp: 0,
         })
     }
@@ -479,6 +529,11 @@ impl Layout {
     /// Number of components that were fixed at rest because nothing held them.
     pub fn components_at_rest(&self) -> usize {
         self.components_at_rest
+    }
+
+    /// The rotation groups of the constraints (used by `gradient`).
+    pub fn rotations(&self) -> &[(Vec<u32>, Matrix3<f64>)] {
+        &self.rotations
     }
 
     /// The projection constraints that apply, if any.
@@ -565,6 +620,7 @@ impl PartialEq for Layout {
             && self.soft_targets == other.soft_targets
             && self.components_at_rest == other.components_at_rest
             && self.projection == other.projection
+            && self.rotations == other.rotations
     }
 }
 

@@ -21,41 +21,18 @@
 //! three columns.
 //!
 //! Policy: a vertex whose Laplacian column is entirely zero (in no face, or
-//! only in degenerate faces) has no distortion energy; it would make `Q`
-//! singular. Such a vertex is eliminated: it stays at rest when free, goes to
-//! its target when it is a soft handle (the exact minimiser of its only
-//! energy term), and takes its prescribed value when known.
+//! only in degenerate faces) has no distortion energy; it is eliminated
+//! ([`crate::deform::elimination`]).
 
 use faer::sparse::linalg::matmul::sparse_sparse_matmul;
 use faer::{Mat, Par};
 
+use crate::deform::elimination::{zero_columns, Elimination};
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::solver::{FixedQuadratic, SolverError, SparseMatrix};
 use crate::deform::{DeformError, Layout, PreparedMethod, Solution, Weights};
 use crate::mesh::{Topology, TriMesh};
-
-/// Where the value of an eliminated unknown comes from at solve time.
-#[derive(Debug, Clone, Copy)]
-enum Source {
-    /// Row of `layout.known_values`.
-    Known(usize),
-    /// Row of `layout.soft_targets` (a soft handle on a vertex without energy).
-    Soft(usize),
-    /// The rest position of this vertex (a free vertex without energy).
-    Rest(usize),
-}
-
-/// How the prepared layout maps onto the solver's unknowns.
-struct Mapping {
-    /// One per eliminated vertex (the layout's known set plus energy-less vertices).
-    sources: Vec<Source>,
-    /// Rows of `layout.soft_targets` for the soft entries given to the solver.
-    soft_rows: Vec<usize>,
-    /// #eliminated by 3 and #soft by 3 buffers filled at each solve.
-    known_buf: Mat<f64>,
-    soft_buf: Mat<f64>,
-}
 
 /// Naive Laplacian editing with precomputed `Q = LᵀL`, `B = Lᵀδ`.
 pub struct Laplacian {
@@ -74,7 +51,7 @@ pub struct Laplacian {
     system: KeyedSystem,
     /// O(#constrained), left out of `factor_bytes` (which thus equals the
     /// limit check).
-    mapping: Option<Mapping>,
+    mapping: Option<Elimination>,
     /// #V by 3 solve output and residual buffers.
     x: Mat<f64>,
     resid: Mat<f64>,
@@ -131,9 +108,7 @@ impl Laplacian {
         spmm(&l, &xr, &mut delta);
         let mut b = Mat::zeros(n, 3);
         spmm(lt, &delta, &mut b);
-        let energyless = (0..n)
-            .map(|c| l.val_of_col(c).iter().all(|&v| v == 0.0))
-            .collect();
+        let energyless = zero_columns(&l);
         Laplacian {
             weights,
             rest,
@@ -202,43 +177,11 @@ impl PreparedMethod for Laplacian {
     }
 
     fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
-        let n = self.rest.len();
-        let (lknown, lsoft) = (layout.known(), layout.soft());
-        // Eliminated set: the layout's known vertices plus energy-less ones.
-        let mut known = Vec::with_capacity(lknown.len());
-        let mut sources = Vec::with_capacity(lknown.len());
-        let mut soft = Vec::with_capacity(lsoft.len());
-        let mut soft_rows = Vec::with_capacity(lsoft.len());
-        let (mut kp, mut sp) = (0, 0);
-        for v in 0..n {
-            let in_known = lknown.get(kp) == Some(&v);
-            let in_soft = lsoft.get(sp).map(|s| s.0) == Some(v);
-            if in_known {
-                known.push(v);
-                sources.push(Source::Known(kp));
-            } else if self.energyless[v] {
-                known.push(v);
-                sources.push(if in_soft {
-                    Source::Soft(sp)
-                } else {
-                    Source::Rest(v)
-                });
-            } else if in_soft {
-                soft.push(lsoft[sp]);
-                soft_rows.push(sp);
-            }
-            kp += usize::from(in_known);
-            sp += usize::from(in_soft);
-        }
+        let sets = Elimination::sets(layout, &self.energyless);
         self.mapping = None;
         self.system
-            .rebuild(layout, &self.q, &known, &soft, Some(1.0))?;
-        self.mapping = Some(Mapping {
-            known_buf: Mat::zeros(known.len(), 3),
-            soft_buf: Mat::zeros(soft_rows.len(), 3),
-            sources,
-            soft_rows,
-        });
+            .rebuild(layout, &self.q, &sets.known, &sets.soft, Some(1.0))?;
+        self.mapping = Some(sets.elimination);
         Ok(())
     }
 
@@ -253,26 +196,12 @@ impl PreparedMethod for Laplacian {
         _tolerance: f64,
     ) -> Result<Solution, DeformError> {
         let p = self.mapping.as_mut().ok_or(SolverError::NotPrepared)?;
-        let (known_values, soft_targets) = (layout.known_values(), layout.soft_targets());
-        for (row, src) in p.sources.iter().enumerate() {
-            for d in 0..3 {
-                p.known_buf[(row, d)] = match *src {
-                    Source::Known(k) => known_values[(k, d)],
-                    Source::Soft(s) => soft_targets[(s, d)],
-                    Source::Rest(v) => self.rest[v][d],
-                };
-            }
-        }
-        for (row, &s) in p.soft_rows.iter().enumerate() {
-            for d in 0..3 {
-                p.soft_buf[(row, d)] = soft_targets[(s, d)];
-            }
-        }
+        let (known, soft) = p.values(layout, &self.rest);
         self.system.solve(
             layout,
             self.b.as_ref(),
-            p.known_buf.as_ref(),
-            p.soft_buf.as_ref(),
+            known,
+            soft,
             initial,
             self.x.as_mut(),
         )?;

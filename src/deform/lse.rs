@@ -67,8 +67,8 @@ pub struct Lse {
     op: Result<Operator, SolverError>,
     system: KeyedSystem,
     /// 3#K known unknowns and 3#S soft (unknown, weight) pairs of the prepared
-    /// layout, then 3 per projected point (its two in-view coordinates and
-    /// the depth gauge).
+    /// layout, then 2 per projected point (its in-view coordinates) and 1 per
+    /// depth-gauged vertex.
     known3: Vec<usize>,
     soft3: Vec<(usize, f64)>,
     /// The prepared layout's view as (coordinate, sign) per camera axis.
@@ -336,6 +336,8 @@ impl PreparedMethod for Lse {
             for &(v, w) in pl.points() {
                 self.soft3.push((axes[0].0 * n + v, w));
                 self.soft3.push((axes[1].0 * n + v, w));
+            }
+            for &v in pl.gauge() {
                 self.soft3.push((axes[2].0 * n + v, gauge));
             }
             self.view_axes = Some(axes);
@@ -374,14 +376,15 @@ impl PreparedMethod for Lse {
             }
         }
         if let (Some(pl), Some(axes)) = (layout.projection(), self.view_axes) {
-            for (k, &(v, _)) in pl.points().iter().enumerate() {
-                let row = 3 * ns + 3 * k;
-                // Camera coordinate e is sign · p[coordinate].
+            // Camera coordinate e is sign · p[coordinate].
+            for k in 0..pl.points().len() {
                 for (e, &(_, sign)) in axes.iter().take(2).enumerate() {
-                    self.soft_vals[(row + e, 0)] = sign * pl.camera_target(k, e);
+                    self.soft_vals[(3 * ns + 2 * k + e, 0)] = sign * pl.camera_target(k, e);
                 }
-                let depth = initial.get(v).map_or(0.0, |p| p[axes[2].0]);
-                self.soft_vals[(row + 2, 0)] = depth;
+            }
+            let row = 3 * ns + 2 * pl.points().len();
+            for (g, &v) in pl.gauge().iter().enumerate() {
+                self.soft_vals[(row + g, 0)] = initial.get(v).map_or(0.0, |p| p[axes[2].0]);
             }
         }
         system.solve_into(

@@ -28,15 +28,21 @@
 //!   (Sorkine et al. 2004), a coupled 3n×3n system;
 //! - [`arap`]: as-rigid-as-possible local/global iterations (Sorkine & Alexa
 //!   2007), with the rotation fitting of its local step in [`rotations`];
-//! - a deformation-gradient method for sketch fitting (Sumner & Popović 2004,
-//!   §5) is to join them as `gradient`, on the same trait and `KeyedSystem`.
+//! - [`gradient`]: deformation gradients in Poisson form with per-face target
+//!   transformations (Sumner & Popović 2004; Botsch et al. 2006), whose
+//!   rotations [`rotation_field`] propagates from anchors (Popa et al. 2006;
+//!   docs/algorithms.md §5).
 
+pub mod anchor_rotation;
 pub mod arap;
 pub mod constraints;
+mod elimination;
+pub mod gradient;
 pub mod laplacian;
 pub mod lse;
 pub mod operators;
 pub mod prepared;
+pub mod rotation_field;
 pub mod rotations;
 pub mod solver;
 
@@ -46,7 +52,8 @@ use std::time::Instant;
 use thiserror::Error;
 
 pub use constraints::{
-    check_indices, ConstraintError, ConstraintPart, Constraints, Layout, LayoutKey, Role, Weight,
+    check_indices, ConstraintError, ConstraintPart, Constraints, Layout, LayoutKey,
+    ProjectedLayout, Projection, Role, Weight,
 };
 pub use prepared::KeyedSystem;
 pub use solver::SolverError;
@@ -61,6 +68,7 @@ pub enum Method {
     Laplacian,
     Lse,
     Arap,
+    Gradient,
 }
 
 /// Edge weights of the Laplacian, named like [`Method`].
@@ -75,6 +83,7 @@ crate::names::named!(Method {
     Arap => "arap",
     Laplacian => "laplacian",
     Lse => "lse",
+    Gradient => "gradient",
 });
 
 crate::names::named!(Weights {
@@ -224,6 +233,7 @@ pub fn build_method(
         Method::Laplacian => Box::new(laplacian::Laplacian::new(mesh, topology, params.weights)),
         Method::Lse => Box::new(lse::Lse::new(mesh, topology, params.weights)),
         Method::Arap => Box::new(arap::Arap::with_weights(mesh, topology, params.weights)),
+        Method::Gradient => Box::new(gradient::Gradient::new(mesh, topology)),
     }
 }
 

@@ -15,7 +15,8 @@
 //! method is solved in the view's frame: the two in-view coordinates share
 //! one system (the method's soft weights plus the projected points'), depth
 //! gets a second on the same symbolic analysis (the method's soft weights
-//! plus a small gauge on the projected points' depth, §5.5). [`KeyedSystem::solve`]
+//! plus a gauge on one projected vertex of each component nothing else
+//! holds, §5.5). [`KeyedSystem::solve`]
 //! rotates the right-hand side, the known values and the targets into the
 //! frame, solves both, and rotates back.
 
@@ -24,11 +25,12 @@ use faer::{Mat, MatMut, MatRef};
 use crate::deform::constraints::{new_stamp, Layout, LayoutKey};
 use crate::deform::solver::{FactorLayout, FixedQuadratic, SolverError, SparseMatrix};
 
-/// Weight of the depth gauge on each projected vertex, relative to the mean
-/// diagonal of the system: small enough not to bias a fit, large enough that
-/// the gauged system stays well conditioned (its smallest eigenvalue, the
-/// depth translation, is about `DEPTH_GAUGE · #P / #V` of the mean diagonal).
-pub const DEPTH_GAUGE: f64 = 1e-3;
+/// Weight of the depth gauge, relative to the mean diagonal of the system.
+/// The gauge holds one vertex per component that only projected points hold
+/// ([`ProjectedLayout::gauge`](crate::deform::ProjectedLayout::gauge)), which
+/// fixes the depth translation without biasing the shape, so it can be as
+/// strong as an ordinary coupling and keep the system well conditioned.
+pub const DEPTH_GAUGE: f64 = 1.0;
 
 /// A factorized system, the key it answers for and its stamp.
 #[derive(Debug)]
@@ -97,10 +99,10 @@ impl KeyedSystem {
         frame: Option<f64>,
     ) -> Result<(), SolverError> {
         let soft_scale = frame.unwrap_or(1.0);
-        let projected = frame.and(layout.projection()).map(|p| p.points());
+        let projection = frame.and(layout.projection());
         let mut in_view = soft.to_vec();
-        if let Some(points) = projected {
-            in_view.extend(points.iter().map(|&(v, w)| (v, soft_scale * w)));
+        if let Some(p) = projection {
+            in_view.extend(p.points().iter().map(|&(v, w)| (v, soft_scale * w)));
         }
         let limit = self.max_factor_bytes.unwrap_or(usize::MAX);
         let (main, depth) = match self.prepared.take() {
@@ -119,10 +121,10 @@ impl KeyedSystem {
             }
         };
         let mut systems = vec![main];
-        if let Some(points) = projected {
+        if let Some(p) = projection {
             let gauge = DEPTH_GAUGE * systems[0].mean_diagonal();
             let mut depth_soft = soft.to_vec();
-            depth_soft.extend(points.iter().map(|&(v, _)| (v, gauge)));
+            depth_soft.extend(p.gauge().iter().map(|&v| (v, gauge)));
             let depth = match depth {
                 Some(mut d) => {
                     d.set_soft(&depth_soft)?;
@@ -213,11 +215,11 @@ impl KeyedSystem {
                 pl.camera_target(i - ns, e)
             }
         });
-        let depth_targets = Mat::from_fn(ns + np, 1, |i, _| {
+        let depth_targets = Mat::from_fn(ns + pl.gauge().len(), 1, |i, _| {
             if i < ns {
                 sc[(i, 2)]
             } else {
-                let v = pl.points()[i - ns].0;
+                let v = pl.gauge()[i - ns];
                 reference.get(v).map_or(0.0, |&p| pl.depth(p))
             }
         });

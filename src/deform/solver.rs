@@ -750,6 +750,25 @@ mod tests {
     }
 
     #[test]
+    fn a_sibling_shares_the_analysis_and_equals_a_fresh_system() {
+        let n = 40;
+        let q = random_spd(n, 9);
+        let fq = FixedQuadratic::new(q.as_ref(), &[3, 17], &[(5, 2.0), (9, 4.0)]).unwrap();
+        let soft = [(1, 7.0), (30, 0.5)];
+        let mut twin = fq.sibling(&soft, usize::MAX).unwrap();
+        assert!(Arc::ptr_eq(&twin.symbolic().0, &fq.symbolic().0));
+        let mut fresh = FixedQuadratic::new(q.as_ref(), &[3, 17], &soft).unwrap();
+        let (b, y, t) = (rhs(n, 1, 0.4), rhs(2, 1, 0.8), rhs(2, 1, 1.7));
+        let x = twin.solve(b.as_ref(), y.as_ref(), t.as_ref()).unwrap();
+        let xf = fresh.solve(b.as_ref(), y.as_ref(), t.as_ref()).unwrap();
+        assert!(max_abs_diff(x.as_ref(), xf.as_ref()) < 1e-12);
+        assert!(matches!(
+            fq.sibling(&soft, fq.bytes() - 1),
+            Err(SolverError::TooLarge { .. })
+        ));
+    }
+
+    #[test]
     fn indefinite_is_reported_not_nan() {
         let t = [
             Triplet::new(0, 0, 1.0),

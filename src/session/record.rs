@@ -146,7 +146,10 @@ mod tests {
         for &w in Weights::ALL {
             assert_eq!(Weights::from_name(w.name()), Some(w));
         }
-        assert!(serde_json::from_str::<Method>("\"gradient\"").is_err());
-        assert_eq!(Method::names(), "\"arap\", \"laplacian\" or \"lse\"");
+        assert!(serde_json::from_str::<Method>("\"poisson\"").is_err());
+        assert_eq!(
+            Method::names(),
+            "\"arap\", \"laplacian\", \"lse\" or \"gradient\""
+        );
     }
 }

@@ -81,6 +81,7 @@ impl HandleUpdate<'_> {
             self.record.roi.as_deref(),
             &handles,
             self.spec.weight,
+            method == Method::Gradient,
         );
         let layout = live.deformer.layout(&c).map_err(|e| {
             Failure::Keep(match e {

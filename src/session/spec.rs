@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{HandlePart, Location, SelectorPart};
 use super::Error;
+use nalgebra::Matrix3;
+
+use crate::deform::rotation_field::transform_rotation;
 use crate::deform::{ConstraintError, ConstraintPart, Constraints, Method, Weight, Weights};
 use crate::mesh::trimesh::storable;
 
@@ -84,6 +87,10 @@ pub struct ResolvedHandle {
     pub vertices: Vec<u32>,
     /// #H by 3 absolute target positions.
     pub targets: Vec<[f64; 3]>,
+    /// For a `transform` target: the rotation part of its matrix (rows), the
+    /// rotation the `gradient` method propagates from the handle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<[[f64; 3]; 3]>,
 }
 
 impl Selector {
@@ -261,25 +268,48 @@ pub fn resolve_handles(
             });
         }
         let targets = h.target.resolve(rest, &vertices, i)?;
+        let rotation = match &h.target {
+            Target::Transform(m) => transform_rotation(m)
+                .map(|r| std::array::from_fn(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]])),
+            _ => None,
+        };
         out.push(ResolvedHandle {
             name: h.name.clone(),
             target: h.target.kind(),
             vertices,
             targets,
+            rotation,
         });
     }
     Ok(out)
 }
 
 /// The engine's constraints for resolved anchors, ROI and handles (the
-/// handles' vertices flattened in order, see [`constraint_error`]).
+/// handles' vertices flattened in order, see [`constraint_error`]). With
+/// `rotations` (the `gradient` method), the rotation groups too: the anchors
+/// and every handle, each `transform` handle with its matrix's rotation, the
+/// others with the identity.
 pub fn constraints(
     anchors: &[u32],
     roi: Option<&[u32]>,
     handles: &[ResolvedHandle],
     weight: Option<Weight>,
+    rotations: bool,
 ) -> Constraints {
+    let mut groups = Vec::new();
+    if rotations {
+        if !anchors.is_empty() {
+            groups.push((anchors.to_vec(), Matrix3::identity()));
+        }
+        for h in handles {
+            let r = h
+                .rotation
+                .map_or(Matrix3::identity(), |r| Matrix3::from_fn(|i, j| r[i][j]));
+            groups.push((h.vertices.clone(), r));
+        }
+    }
     Constraints {
+        rotations: groups,
         anchors: anchors.to_vec(),
         handles: handles
             .iter()
@@ -336,7 +366,9 @@ pub fn constraint_error(
                 }
                 ConstraintPart::Anchor(k) => Location::Anchors(SelectorPart::Vertex(k)),
                 ConstraintPart::Roi(k) => Location::Roi(SelectorPart::Vertex(k)),
-                ConstraintPart::Projected(_) => Location::Handles,
+                ConstraintPart::Projected(_) | ConstraintPart::RotationGroup(_) => {
+                    Location::Handles
+                }
             };
             Error::IndexOutOfRange {
                 index: index as u64,
@@ -349,9 +381,9 @@ pub fn constraint_error(
             "the target positions are not finite",
             target_of(locate(handles, handle).0),
         ),
-        ConstraintError::NonFiniteProjection { .. } | ConstraintError::NotAView => {
-            Error::Internal(detail)
-        }
+        ConstraintError::NonFiniteProjection { .. }
+        | ConstraintError::NotAView
+        | ConstraintError::NotARotation { .. } => Error::Internal(detail),
         ConstraintError::HandleOutsideRoi { handle, index } => {
             let (i, _) = locate(handles, handle);
             Error::Conflict {
@@ -513,8 +545,12 @@ mod tests {
             weight: None,
         };
         let r = resolve_handles(rest, &[], &spec).unwrap();
-        let e = crate::deform::Layout::resolve(rest, &topology, &constraints(&[], None, &r, None))
-            .unwrap_err();
+        let e = crate::deform::Layout::resolve(
+            rest,
+            &topology,
+            &constraints(&[], None, &r, None, false),
+        )
+        .unwrap_err();
         match constraint_error(e, &r, &spec) {
             Error::IndexOutOfRange { index: 40, at, .. } => assert_eq!(
                 at,
@@ -525,7 +561,7 @@ mod tests {
             ),
             other => panic!("{other:?}"),
         }
-        let c = constraints(&[], Some(&[0, 1, 2, 5, 6, 7]), &r[..1], None);
+        let c = constraints(&[], Some(&[0, 1, 2, 5, 6, 7]), &r[..1], None, false);
         assert!(crate::deform::Layout::resolve(rest, &topology, &c).is_ok());
         let r2 = resolve_handles(
             rest,
@@ -536,7 +572,7 @@ mod tests {
             },
         )
         .unwrap();
-        let c = constraints(&[], Some(&[0, 1, 5, 6]), &r2, None);
+        let c = constraints(&[], Some(&[0, 1, 5, 6]), &r2, None, false);
         let e = crate::deform::Layout::resolve(rest, &topology, &c).unwrap_err();
         assert!(matches!(
             constraint_error(e, &r2, &spec),
@@ -568,8 +604,12 @@ mod tests {
             weight: None,
         };
         let r = resolve_handles(rest, &[], &spec).unwrap();
-        let e = crate::deform::Layout::resolve(rest, &topology, &constraints(&[], None, &r, None))
-            .unwrap_err();
+        let e = crate::deform::Layout::resolve(
+            rest,
+            &topology,
+            &constraints(&[], None, &r, None, false),
+        )
+        .unwrap_err();
         match constraint_error(e, &r, &spec) {
             Error::Invalid {
                 kind: "non-finite",
@@ -609,7 +649,7 @@ mod tests {
             weight: None,
         };
         let r = resolve_handles(rest, &[9], &spec).unwrap();
-        let c = constraints(&[9], None, &r, None);
+        let c = constraints(&[9], None, &r, None, false);
         let topology = crate::mesh::Topology::build(&mesh);
         let layout = crate::deform::Layout::resolve(rest, &topology, &c).unwrap();
         let target = |v: usize| layout.prescribed().find(|&(u, _)| u == v).unwrap().1;
