@@ -13,7 +13,12 @@ use serde_json::{Map, Value};
 use super::error::ApiError;
 use crate::config::Limits;
 use crate::deform::{Method, Params, Weight, Weights};
+use crate::session::sketch_spec::{
+    CorrespondenceSpec, Fit, FitWeights, SketchSpec, StrokeSpec, MIN_ALIGN_PAIRS,
+};
 use crate::session::{HandleSpec, HandlesSpec, Selector, SessionSpec, Target};
+use crate::sketch::stroke::Smoothing;
+use crate::sketch::{Plane, View};
 
 type Obj = Map<String, Value>;
 
@@ -79,6 +84,35 @@ fn vec3(v: &Value, at: &str) -> Result<[f64; 3], ApiError> {
         number(&a[1], &format!("{at}/1"))?,
         number(&a[2], &format!("{at}/2"))?,
     ])
+}
+
+fn vec2(v: &Value, at: &str) -> Result<[f64; 2], ApiError> {
+    let a = v
+        .as_array()
+        .filter(|a| a.len() == 2)
+        .ok_or_else(|| wrong(at, "an array of 2 numbers [u, v]"))?;
+    Ok([
+        number(&a[0], &format!("{at}/0"))?,
+        number(&a[1], &format!("{at}/1"))?,
+    ])
+}
+
+fn boolean(v: &Value, at: &str) -> Result<bool, ApiError> {
+    v.as_bool().ok_or_else(|| wrong(at, "true or false"))
+}
+
+/// A finite number > 0 at `at`.
+fn positive(v: &Value, at: &str) -> Result<f64, ApiError> {
+    let x = number(v, at)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(ApiError::invalid(
+            "invalid-value",
+            format!("{at} must be > 0"),
+            at,
+        ))
+    }
 }
 
 fn count(v: &Value, at: &str) -> Result<usize, ApiError> {
@@ -388,6 +422,226 @@ fn handle(v: &Value, at: &str) -> Result<HandleSpec, ApiError> {
     })
 }
 
+/// The sketch's `View`.
+fn view(v: &Value, at: &str) -> Result<View, ApiError> {
+    let o = object(v, at)?;
+    let kind = string(
+        o.get("type").ok_or_else(|| missing(at, "type"))?,
+        &format!("{at}/type"),
+    )?;
+    match kind {
+        "plane" => {
+            only_keys(o, &["type", "plane"], at)?;
+            let pp = format!("{at}/plane");
+            let plane = match string(o.get("plane").ok_or_else(|| missing(at, "plane"))?, &pp)? {
+                "xz" => Plane::Xz,
+                "xy" => Plane::Xy,
+                "yz" => Plane::Yz,
+                other => {
+                    return Err(ApiError::invalid(
+                        "invalid-value",
+                        format!("unknown plane {other:?}; expected \"xz\", \"xy\" or \"yz\""),
+                        pp,
+                    ))
+                }
+            };
+            Ok(View::Plane(plane))
+        }
+        "orthographic" => {
+            only_keys(o, &["type", "eye", "target", "up"], at)?;
+            let get = |k: &str| -> Result<[f64; 3], ApiError> {
+                vec3(
+                    o.get(k).ok_or_else(|| missing(at, k))?,
+                    &format!("{at}/{k}"),
+                )
+            };
+            let view = View::Orthographic {
+                eye: get("eye")?,
+                target: get("target")?,
+                up: get("up")?,
+            };
+            crate::sketch::Frame::new(&view)
+                .map_err(|e| ApiError::invalid("invalid-view", e.to_string(), at))?;
+            Ok(view)
+        }
+        other => Err(ApiError::invalid(
+            "invalid-value",
+            format!("unknown view type {other:?}; expected \"plane\" or \"orthographic\""),
+            format!("{at}/type"),
+        )),
+    }
+}
+
+fn stroke(v: &Value, at: &str) -> Result<StrokeSpec, ApiError> {
+    let o = object(v, at)?;
+    only_keys(o, &["points", "closed"], at)?;
+    let here = format!("{at}/points");
+    let list = o
+        .get("points")
+        .ok_or_else(|| missing(at, "points"))?
+        .as_array()
+        .ok_or_else(|| wrong(&here, "an array of [u, v] points"))?;
+    let points = list
+        .iter()
+        .enumerate()
+        .map(|(j, p)| vec2(p, &format!("{here}/{j}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    let closed = match present(o, "closed") {
+        None => false,
+        Some(c) => boolean(c, &format!("{at}/closed"))?,
+    };
+    Ok(StrokeSpec { points, closed })
+}
+
+fn smoothing(v: &Value, at: &str) -> Result<Smoothing, ApiError> {
+    let o = object(v, at)?;
+    only_keys(o, &["lambda", "iterations", "mu"], at)?;
+    let mut s = Smoothing::LIGHT;
+    if let Some(l) = present(o, "lambda") {
+        s.lambda = number(l, &format!("{at}/lambda"))?;
+    }
+    if let Some(i) = present(o, "iterations") {
+        s.iterations = count(i, &format!("{at}/iterations"))?;
+    }
+    if let Some(m) = present(o, "mu") {
+        s.mu = Some(number(m, &format!("{at}/mu"))?);
+    }
+    // The stroke module's ranges (λ in (0, 1], a non-amplifying Taubin μ).
+    s.validate().map_err(|e| match e {
+        crate::sketch::stroke::StrokeError::BadSmoothing { field, reason } => ApiError::invalid(
+            "invalid-value",
+            format!("smoothing {field} {reason}"),
+            format!("{at}/{field}"),
+        ),
+        other => ApiError::invalid("invalid-value", other.to_string(), at),
+    })?;
+    Ok(s)
+}
+
+fn correspondence(v: &Value, at: &str, strokes: usize) -> Result<CorrespondenceSpec, ApiError> {
+    let o = object(v, at)?;
+    only_keys(o, &["stroke", "point", "vertex"], at)?;
+    let sp = format!("{at}/stroke");
+    let stroke = count(o.get("stroke").ok_or_else(|| missing(at, "stroke"))?, &sp)?;
+    if stroke >= strokes {
+        return Err(ApiError::invalid(
+            "index-out-of-range",
+            format!("stroke {stroke} does not exist (the sketch has {strokes} strokes)"),
+            sp,
+        )
+        .index(stroke as u64));
+    }
+    let point = vec2(
+        o.get("point").ok_or_else(|| missing(at, "point"))?,
+        &format!("{at}/point"),
+    )?;
+    let vp = format!("{at}/vertex");
+    let vertex = count(o.get("vertex").ok_or_else(|| missing(at, "vertex"))?, &vp)?;
+    let vertex = u32::try_from(vertex).map_err(|_| {
+        ApiError::invalid(
+            "index-out-of-range",
+            format!("vertex index {vertex} is out of range"),
+            vp.clone(),
+        )
+        .index(vertex as u64)
+    })?;
+    Ok(CorrespondenceSpec {
+        stroke,
+        point,
+        vertex,
+    })
+}
+
+/// `POST /v1/sessions/{id}/align` and `/strokes` body (the contract's `SketchUpdate`).
+pub fn sketch_update(v: &Value) -> Result<SketchSpec, ApiError> {
+    let o = object(v, "")?;
+    only_keys(
+        o,
+        &[
+            "view",
+            "strokes",
+            "smoothing",
+            "correspondences",
+            "align",
+            "fit",
+            "alpha",
+            "beta",
+            "auto_correspond",
+        ],
+        "",
+    )?;
+    let view = present(o, "view")
+        .map(|x| view(x, "/view"))
+        .transpose()?
+        .unwrap_or_default();
+    let list = o
+        .get("strokes")
+        .ok_or_else(|| missing("", "strokes"))?
+        .as_array()
+        .ok_or_else(|| wrong("/strokes", "an array of strokes"))?;
+    let strokes = list
+        .iter()
+        .enumerate()
+        .map(|(i, s)| stroke(s, &format!("/strokes/{i}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    let smoothing = present(o, "smoothing")
+        .map(|x| smoothing(x, "/smoothing"))
+        .transpose()?
+        .unwrap_or(Smoothing::LIGHT);
+    let correspondences = match present(o, "correspondences") {
+        None => Vec::new(),
+        Some(c) => c
+            .as_array()
+            .ok_or_else(|| wrong("/correspondences", "an array of correspondences"))?
+            .iter()
+            .enumerate()
+            .map(|(k, c)| correspondence(c, &format!("/correspondences/{k}"), strokes.len()))
+            .collect::<Result<Vec<_>, _>>()?,
+    };
+    let align = match present(o, "align") {
+        None => true,
+        Some(a) => boolean(a, "/align")?,
+    };
+    if align && correspondences.len() < MIN_ALIGN_PAIRS {
+        return Err(ApiError::invalid(
+            "too-few-correspondences",
+            format!(
+                "a similarity alignment needs at least {MIN_ALIGN_PAIRS} correspondences, got {}; \
+                 add pairs or send \"align\": false",
+                correspondences.len()
+            ),
+            "/correspondences",
+        ));
+    }
+    let fit = match present(o, "fit") {
+        None => Fit::Gradient,
+        Some(f) => named(f, "/fit", "fit", Fit::from_name, Fit::names)?,
+    };
+    let defaults = FitWeights::default();
+    let alpha = present(o, "alpha")
+        .map(|a| positive(a, "/alpha"))
+        .transpose()?
+        .unwrap_or(defaults.alpha);
+    let beta = present(o, "beta")
+        .map(|b| positive(b, "/beta"))
+        .transpose()?
+        .unwrap_or(defaults.beta);
+    let auto_correspond = match present(o, "auto_correspond") {
+        None => false,
+        Some(a) => boolean(a, "/auto_correspond")?,
+    };
+    Ok(SketchSpec {
+        view,
+        strokes,
+        smoothing,
+        correspondences,
+        align,
+        fit,
+        weights: FitWeights { alpha, beta },
+        auto_correspond,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -511,5 +765,79 @@ mod tests {
         .unwrap_err();
         assert_eq!(big.kind, "index-out-of-range");
         assert_eq!(big.index, Some(5_000_000_000));
+    }
+
+    #[test]
+    fn sketch_update_defaults_and_pointers() {
+        let pairs: Vec<Value> = (0..4)
+            .map(|k| json!({"stroke": 0, "point": [k, 0], "vertex": k}))
+            .collect();
+        let u = sketch_update(&json!({
+            "strokes": [{"points": [[0, 0], [1, 0], [1, 1]]}],
+            "correspondences": pairs,
+        }))
+        .unwrap();
+        assert_eq!(u.view, View::Plane(Plane::Xz));
+        assert!(u.align && !u.auto_correspond && !u.strokes[0].closed);
+        assert_eq!(u.fit, Fit::Gradient);
+        assert_eq!(
+            u.weights,
+            FitWeights {
+                alpha: 0.2,
+                beta: 1.0
+            }
+        );
+        assert_eq!(u.correspondences[3].vertex, 3);
+
+        let e = |v: Value| field(sketch_update(&v).unwrap_err());
+        let stroke = json!([{"points": [[0, 0], [1, 0]]}]);
+        // Fewer than 4 pairs with the default align.
+        assert_eq!(e(json!({"strokes": stroke})), "/correspondences");
+        let no_align = |extra: Value| {
+            let mut o = json!({"strokes": stroke, "align": false});
+            for (k, v) in extra.as_object().unwrap() {
+                o[k] = v.clone();
+            }
+            o
+        };
+        assert!(sketch_update(&no_align(json!({}))).is_ok());
+        assert_eq!(
+            e(json!({"strokes": [{"points": [[0, 0], [1, 0, 2]]}], "align": false})),
+            "/strokes/0/points/1"
+        );
+        assert_eq!(
+            e(no_align(
+                json!({"correspondences": [{"stroke": 1, "point": [0, 0], "vertex": 0}]})
+            )),
+            "/correspondences/0/stroke"
+        );
+        assert_eq!(
+            e(no_align(
+                json!({"correspondences": [{"stroke": 0, "point": [0], "vertex": 0}]})
+            )),
+            "/correspondences/0/point"
+        );
+        assert_eq!(
+            e(no_align(json!({"view": {"type": "plane", "plane": "xw"}}))),
+            "/view/plane"
+        );
+        assert_eq!(
+            e(no_align(
+                json!({"view": {"type": "orthographic", "eye": [0, 0, 0], "target": [0, 0, 0], "up": [0, 0, 1]}})
+            )),
+            "/view"
+        );
+        assert_eq!(e(no_align(json!({"fit": "poisson"}))), "/fit");
+        assert_eq!(e(no_align(json!({"beta": 0}))), "/beta");
+        assert_eq!(
+            e(no_align(json!({"smoothing": {"lambda": 2}}))),
+            "/smoothing/lambda"
+        );
+        assert_eq!(
+            e(no_align(json!({"smoothing": {"lambda": 0.5, "mu": -0.4}}))),
+            "/smoothing/mu"
+        );
+        assert_eq!(e(no_align(json!({"strokes": 3}))), "/strokes");
+        assert_eq!(e(json!({"align": false})), "/strokes");
     }
 }

@@ -63,8 +63,11 @@ pub struct Constraints {
     /// Groups of vertices with a known rotation, from which the `gradient`
     /// method propagates its per-face target rotations (docs/algorithms.md
     /// §5.4; other methods ignore them). Empty: identity targets.
-    pub rotations: Vec<(Vec<u32>, Matrix3<f64>)>,
+    pub rotations: Vec<RotationGroup>,
 }
+
+/// A group of vertices with a known rotation (see [`Constraints::rotations`]).
+pub type RotationGroup = (Vec<u32>, Matrix3<f64>);
 
 /// Sketch constraints in one view (docs/algorithms.md §8.1): each point pulls
 /// the two in-view coordinates `(r1·(p − o), r2·(p − o))` of a vertex towards
@@ -325,7 +328,7 @@ pub struct Layout {
     components_at_rest: usize,
     projection: Option<ProjectedLayout>,
     /// The constraints' rotation groups (right-hand side only).
-    rotations: Vec<(Vec<u32>, Matrix3<f64>)>,
+    rotations: Vec<RotationGroup>,
     /// The factorization (see [`new_stamp`]) this layout was found to fit
     /// when it was resolved by a `Deformer`; 0 when unknown.
     stamp: u64,
@@ -532,7 +535,7 @@ impl Layout {
     }
 
     /// The rotation groups of the constraints (used by `gradient`).
-    pub fn rotations(&self) -> &[(Vec<u32>, Matrix3<f64>)] {
+    pub fn rotations(&self) -> &[RotationGroup] {
         &self.rotations
     }
 

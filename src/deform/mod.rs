@@ -53,7 +53,7 @@ use thiserror::Error;
 
 pub use constraints::{
     check_indices, ConstraintError, ConstraintPart, Constraints, Layout, LayoutKey,
-    ProjectedLayout, Projection, Role, Weight,
+    ProjectedLayout, Projection, Role, RotationGroup, Weight,
 };
 pub use prepared::KeyedSystem;
 pub use solver::SolverError;

@@ -15,6 +15,7 @@
 //! - [`service`]: the [`Service`] itself (readiness, counts, metrics);
 //! - [`slot`]: one session in memory; [`budget`]: the factorization budget;
 //! - [`spec`]: typed commands and their resolution against a mesh;
+//!   [`sketch_spec`]: the sketch command;
 //! - [`record`] and [`store`]: what is persisted and where;
 //! - [`template`], [`encode`], [`cpu`], [`error`].
 //!
@@ -41,6 +42,7 @@ pub mod load;
 pub mod record;
 pub mod service;
 pub mod sessions;
+pub mod sketch_spec;
 pub mod slot;
 pub mod solve;
 pub mod spec;

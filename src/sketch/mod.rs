@@ -13,10 +13,14 @@
 //!   queries and the fit RMS.
 //! - [`correspond`]: automatic stroke-to-contour correspondences by HMM
 //!   (Viterbi) matching.
+//! - [`fit`]: the pipeline — a processed [`fit::Sketch`] with snapped
+//!   correspondences, its alignment, and the fit with projection
+//!   constraints, alternating automatic correspondences and deformation.
 
 pub mod align;
 pub mod contour;
 pub mod correspond;
+pub mod fit;
 mod grid;
 pub mod stroke;
 pub mod view;

@@ -496,28 +496,10 @@ impl ProcessedStroke {
             return Err(StrokeError::NonFiniteClick);
         }
         let n = self.points.len();
-        let segments = if self.closed { n } else { n - 1 };
-        let mut best: Option<(f64, usize, f64, [f64; 2])> = None;
-        for k in 0..segments {
-            let a = self.points[k];
-            let b = self.points[(k + 1) % n];
-            let d = sub(b, a);
-            let dd = d[0] * d[0] + d[1] * d[1];
-            let t = if dd > 0.0 {
-                let w = sub(click, a);
-                ((w[0] * d[0] + w[1] * d[1]) / dd).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            let p = lerp(a, b, t);
-            let e = sub(click, p);
-            let d2 = e[0] * e[0] + e[1] * e[1];
-            if best.is_none_or(|(bd, ..)| d2 < bd) {
-                best = Some((d2, k, t, p));
-            }
-        }
+        let best = nearest_on_polyline(&self.points, self.closed, click);
         // A processed stroke has at least two samples, so there is a segment.
         let (d2, segment, t, point) = best.unwrap_or((0.0, 0, 0.0, self.points[0]));
+
         let (na, nb) = (self.normals[segment], self.normals[(segment + 1) % n]);
         let d = sub(self.points[(segment + 1) % n], self.points[segment]);
         let normal = unit(lerp(na, nb, t))
@@ -531,6 +513,42 @@ impl ProcessedStroke {
             distance: d2.sqrt(),
         })
     }
+}
+
+/// The nearest point of the polyline `points` (closed: with the segment back
+/// to the first point) to `q`: (squared distance, segment, t, point), the
+/// first closest on ties; `None` without a segment.
+pub fn nearest_on_polyline(
+    points: &[[f64; 2]],
+    closed: bool,
+    q: [f64; 2],
+) -> Option<(f64, usize, f64, [f64; 2])> {
+    let n = points.len();
+    let segments = match (closed, n) {
+        (_, 0 | 1) => 0,
+        (true, _) => n,
+        (false, _) => n - 1,
+    };
+    let mut best: Option<(f64, usize, f64, [f64; 2])> = None;
+    for k in 0..segments {
+        let a = points[k];
+        let b = points[(k + 1) % n];
+        let d = sub(b, a);
+        let dd = d[0] * d[0] + d[1] * d[1];
+        let t = if dd > 0.0 {
+            let w = sub(q, a);
+            ((w[0] * d[0] + w[1] * d[1]) / dd).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let p = lerp(a, b, t);
+        let e = sub(q, p);
+        let d2 = e[0] * e[0] + e[1] * e[1];
+        if best.is_none_or(|(bd, ..)| d2 < bd) {
+            best = Some((d2, k, t, p));
+        }
+    }
+    best
 }
 
 fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
