@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use crate::media;
 use crate::mesh::io::ImportError;
-use crate::session::{Error, HandlePart, Location, SelectorPart};
+use crate::session::{CorrespondencePart, Error, HandlePart, Location, SelectorPart};
 
 /// Prefix of every problem `type`.
 pub const PROBLEM_BASE: &str = "https://deformd.dev/problems/";
@@ -258,6 +258,22 @@ pub fn pointer(at: Location) -> String {
                 // A handle's selector keys sit in the handle object itself.
                 HandlePart::Selector(p) => selector(&base, p),
                 HandlePart::Target(kind) => format!("{base}/{}", kind.name()),
+            }
+        }
+        Location::View => "/view".into(),
+        Location::Strokes => "/strokes".into(),
+        Location::Stroke { stroke, point } => match point {
+            Some(j) => format!("/strokes/{stroke}/points/{j}"),
+            None => format!("/strokes/{stroke}/points"),
+        },
+        Location::Correspondences => "/correspondences".into(),
+        Location::Correspondence { index, part } => {
+            let base = format!("/correspondences/{index}");
+            match part {
+                CorrespondencePart::Whole => base,
+                CorrespondencePart::Stroke => format!("{base}/stroke"),
+                CorrespondencePart::Point => format!("{base}/point"),
+                CorrespondencePart::Vertex => format!("{base}/vertex"),
             }
         }
     }

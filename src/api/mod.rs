@@ -113,8 +113,8 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/v1/sessions/{id}/mesh", get(routes::get_mesh))
         .route("/v1/sessions/{id}/handles", put(routes::put_handles))
-        .route("/v1/sessions/{id}/align", post(routes::sketch))
-        .route("/v1/sessions/{id}/strokes", post(routes::sketch))
+        .route("/v1/sessions/{id}/align", post(routes::align))
+        .route("/v1/sessions/{id}/strokes", post(routes::strokes))
         .route_layer(from_fn_with_state(state.clone(), auth));
     let mut r = Router::new()
         .route("/health", get(routes::health))

@@ -16,7 +16,8 @@ use super::extract::{Deadline, Id, JsonBody, QueryMap, RawBody};
 use super::negotiate::negotiate;
 use super::parse;
 use super::AppState;
-use crate::session::{Answer, Error, Service, Snapshot, TargetKind, Template};
+use crate::session::sketch::SketchKind;
+use crate::session::{Answer, Error, Service, SketchFigures, Snapshot, TargetKind, Template};
 
 /// Revision header on session answers (same number as the ETag).
 pub const REVISION_HEADER: HeaderName = HeaderName::from_static("deformd-revision");
@@ -93,7 +94,17 @@ struct SessionSummary<'a> {
     anchors: usize,
     created_at: &'a str,
     updated_at: &'a str,
+    /// The session's accumulated similarity (column-major 4×4).
+    alignment: [f64; 16],
+    /// Strokes and correspondences of the stored sketch constraints.
+    strokes: usize,
+    correspondences: usize,
 }
+
+/// The 4×4 identity, column-major.
+const IDENTITY: [f64; 16] = [
+    1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+];
 
 fn session_summary(t: &Template, s: &Snapshot) -> Response {
     let r = &s.record;
@@ -117,6 +128,9 @@ fn session_summary(t: &Template, s: &Snapshot) -> Response {
         anchors: r.anchors.len(),
         created_at: &r.created_at,
         updated_at: &r.updated_at,
+        alignment: r.alignment.unwrap_or(IDENTITY),
+        strokes: r.sketch.as_ref().map_or(0, |s| s.strokes),
+        correspondences: r.sketch.as_ref().map_or(0, |s| s.correspondences),
     };
     let mut res = Json(body).into_response();
     revision_headers(res.headers_mut(), r.revision);
@@ -136,9 +150,33 @@ pub fn server_timing(t: &[(&str, f64)]) -> String {
         .join(", ")
 }
 
+/// The figures of a sketch answer as `Deformd-Alignment*` / `Deformd-Fit-*` headers.
+fn sketch_headers(h: &mut HeaderMap, s: &SketchFigures) {
+    let mut put = |name: &'static str, value: String| {
+        if let Ok(v) = HeaderValue::from_str(&value) {
+            h.insert(HeaderName::from_static(name), v);
+        }
+    };
+    if let Some(a) = &s.alignment {
+        let m: Vec<String> = a.matrix.iter().map(|x| x.to_string()).collect();
+        put("deformd-alignment", m.join(","));
+        put("deformd-alignment-scale", a.scale.to_string());
+        put("deformd-alignment-rms", a.rms.to_string());
+        put("deformd-alignment-coplanar", a.coplanar.to_string());
+    }
+    if let Some(f) = &s.fit {
+        put("deformd-fit-rms", f.rms.to_string());
+        put("deformd-fit-matched", f.matched.to_string());
+        put("deformd-fit-rounds", f.rounds.to_string());
+    }
+}
+
 fn mesh_response(a: Answer, with_revision: bool) -> Response {
     let mut res = (StatusCode::OK, a.body).into_response();
     let h = res.headers_mut();
+    if let Some(s) = &a.sketch {
+        sketch_headers(h, s);
+    }
     h.insert(
         header::CONTENT_TYPE,
         HeaderValue::from_static(a.content_type),
@@ -320,26 +358,48 @@ pub async fn put_handles(
     Ok(mesh_response(a, true))
 }
 
-/// `/align` and `/strokes`: in the contract, not in this release (501 once
-/// the session and the body have been checked).
-pub async fn sketch(
+/// `POST /align`: similarity alignment of the session to the sketch.
+pub async fn align(
+    st: State<AppState>,
+    deadline: Deadline,
+    id: Id,
+    q: QueryMap,
+    h: HeaderMap,
+    body: JsonBody,
+) -> ApiResult {
+    sketch(st, deadline, id, q, h, body, SketchKind::Align).await
+}
+
+/// `POST /strokes`: alignment (unless `align: false`) and fit to the strokes.
+pub async fn strokes(
+    st: State<AppState>,
+    deadline: Deadline,
+    id: Id,
+    q: QueryMap,
+    h: HeaderMap,
+    body: JsonBody,
+) -> ApiResult {
+    sketch(st, deadline, id, q, h, body, SketchKind::Strokes).await
+}
+
+async fn sketch(
     State(st): State<AppState>,
+    Deadline(deadline): Deadline,
     Id(id): Id,
+    QueryMap(q): QueryMap,
     h: HeaderMap,
     JsonBody(v): JsonBody,
+    kind: SketchKind,
 ) -> ApiResult {
-    st.service.session(&id).map_err(|e| st.err(e))?;
-    if_match(&h)?;
-    if !v.is_object() {
-        return Err(ApiError::invalid(
-            "invalid-type",
-            "the body must be an object",
-            "",
-        ));
-    }
-    Err(st.err(Error::NotImplemented {
-        what: "sketch fitting (align, strokes)".into(),
-    }))
+    let enc = negotiate(&h, &q)?;
+    let expected = if_match(&h)?;
+    let spec = parse::sketch_update(&v)?;
+    let a = st
+        .svc()
+        .sketch(&id, kind, spec, expected, enc, deadline)
+        .await
+        .map_err(|e| st.err(e))?;
+    Ok(mesh_response(a, true))
 }
 
 // ---- debug (config `debug.routes`) ----

@@ -21,7 +21,8 @@ pub struct FactorBudget<'a> {
 }
 
 impl FactorBudget<'_> {
-    /// What the other sessions leave.
+    /// What the other sessions leave (this session's own bytes count as free:
+    /// a new factorization replaces them).
     pub fn available(&self) -> u64 {
         let mine = self.mine.load(Ordering::SeqCst) as u64;
         let others = self.used.load(Ordering::SeqCst).saturating_sub(mine);

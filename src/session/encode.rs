@@ -36,6 +36,38 @@ pub struct SolveFigures {
     pub energy: Option<f64>,
     pub max_constraint_error: f64,
     pub iterations: usize,
+    /// What a sketch answer (`/align`, `/strokes`) adds; `None` otherwise.
+    pub sketch: Option<SketchFigures>,
+}
+
+/// The figures of a sketch answer.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SketchFigures {
+    /// The alignment this request computed (`None`: it computed none).
+    pub alignment: Option<AlignmentFigures>,
+    /// The fit (`/strokes` only).
+    pub fit: Option<FitFigures>,
+}
+
+/// A similarity alignment: its column-major 4×4, scale, the RMS residual of
+/// the correspondences in sketch units, and whether they were coplanar.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AlignmentFigures {
+    pub matrix: [f64; 16],
+    pub scale: f64,
+    pub rms: f64,
+    pub coplanar: bool,
+}
+
+/// A fit: its method, the RMS from the stroke samples to the answer's
+/// projected outline (sketch units), the vertices the sketch constrains and
+/// the correspond–deform rounds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitFigures {
+    pub method: super::sketch_spec::Fit,
+    pub rms: f64,
+    pub matched: usize,
+    pub rounds: usize,
 }
 
 #[derive(Serialize)]
@@ -47,6 +79,10 @@ struct JsonHead<'a> {
     max_constraint_error: f64,
     iterations: usize,
     timings_ms: serde_json::Map<String, serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    alignment: Option<Option<&'a AlignmentFigures>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    fit: Option<&'a FitFigures>,
 }
 
 /// Encode a session's positions (#V by 3). `timings_ms` are the phases so
@@ -88,6 +124,8 @@ pub fn encode_session(
                 max_constraint_error: finite_or_zero(figures.max_constraint_error),
                 iterations: figures.iterations,
                 timings_ms: t,
+                alignment: figures.sketch.as_ref().map(|s| s.alignment.as_ref()),
+                fit: figures.sketch.as_ref().and_then(|s| s.fit.as_ref()),
             };
             Ok((splice(&head, "positions", &pos)?, encode_s))
         }
@@ -158,6 +196,7 @@ mod tests {
             energy: Some(f64::NAN),
             max_constraint_error: 0.0,
             iterations: 1,
+            sketch: None,
         };
         let (body, _) = encode_session(
             &t,

@@ -26,6 +26,28 @@ pub enum Location {
     Handles,
     /// One handle of the handle set.
     Handle { handle: usize, part: HandlePart },
+    /// The sketch's view.
+    View,
+    /// The strokes as a whole.
+    Strokes,
+    /// One stroke; `point` its point at fault, if one is.
+    Stroke { stroke: usize, point: Option<usize> },
+    /// The correspondences as a whole.
+    Correspondences,
+    /// One correspondence.
+    Correspondence {
+        index: usize,
+        part: CorrespondencePart,
+    },
+}
+
+/// A part of a correspondence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CorrespondencePart {
+    Whole,
+    Stroke,
+    Point,
+    Vertex,
 }
 
 /// A part of a selector.

@@ -12,14 +12,15 @@ use super::budget::FactorBudget;
 use super::encode::Encoding;
 use super::record::{now_rfc3339, LastSolve, SessionRecord};
 use super::service::Service;
-use super::slot::{Guarded, Slot, Snapshot};
+use super::slot::{Guarded, Live, Slot, Snapshot};
 use super::solve::{Computed, HandleUpdate};
 use super::spec::HandlesSpec;
 use super::{blocking, Answer, Error};
 use crate::deform::Weight;
+use crate::mesh::TriMesh;
 
 /// Milliseconds since `t`.
-fn elapsed_ms(t: Instant) -> f64 {
+pub(super) fn elapsed_ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
@@ -67,6 +68,7 @@ impl Service {
                 template: &job_slot.template,
                 record: &job_snap.record,
                 current: &job_snap.positions,
+                rest: &job_snap.rest,
                 spec: &spec,
                 budget: FactorBudget {
                     total: svc.config.sessions.max_factor_bytes,
@@ -86,7 +88,7 @@ impl Service {
                 return Err(Error::Internal(format!("the solver task failed: {e}")));
             }
         };
-        let bytes = live.as_ref().map_or(0, |l| l.deformer.factor_bytes());
+        let bytes = live.as_ref().map_or(0, Live::factor_bytes);
         let mut computed = match result {
             Ok(c) => c,
             Err(e) => {
@@ -104,7 +106,10 @@ impl Service {
         let record = next_record(&snap.record, &mut computed, weight);
         let revision = record.revision;
         let positions = Arc::new(std::mem::take(&mut computed.positions));
-        if let Err(e) = self.commit(&slot, record, positions).await {
+        if let Err(e) = self
+            .commit(&slot, record, positions, snap.rest.clone())
+            .await
+        {
             self.account(&slot, 0);
             return Err(e);
         }
@@ -130,6 +135,7 @@ impl Service {
             revision,
             refactorized: Some(f.refactorized),
             timings_ms: timings,
+            sketch: None,
         })
     }
 
@@ -139,6 +145,7 @@ impl Service {
         slot: &Slot,
         record: SessionRecord,
         positions: Arc<Vec<[f64; 3]>>,
+        rest: Arc<TriMesh>,
     ) -> Result<(), Error> {
         let svc = self.clone();
         let (record, stored) = blocking(move || {
@@ -147,7 +154,11 @@ impl Service {
         })
         .await?;
         let positions = stored?;
-        slot.publish(Snapshot { record, positions });
+        slot.publish(Snapshot {
+            record,
+            positions,
+            rest,
+        });
         Ok(())
     }
 }

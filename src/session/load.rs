@@ -8,7 +8,7 @@ use std::time::UNIX_EPOCH;
 
 use super::record::RECORD_VERSION;
 use super::service::Service;
-use super::slot::{Slot, Snapshot};
+use super::slot::{rest_pose, Slot, Snapshot};
 use super::template::Template;
 use super::{blocking, wall_ms, Error};
 use crate::mesh::templates::BUILTIN_IDS;
@@ -96,9 +96,10 @@ impl Service {
                 report.skipped += 1;
                 continue;
             }
+            let rest = rest_pose(&t, rec.alignment.as_ref());
             let positions = match s.positions {
-                Some(p) if p.len() == t.mesh.positions.len() => p,
-                _ => t.mesh.positions.clone(),
+                Some(p) if p.len() == rest.positions.len() => p,
+                _ => rest.positions.clone(),
             };
             // Idle time counts from the last acknowledged change.
             let last = humantime::parse_rfc3339(&rec.updated_at)
@@ -112,6 +113,7 @@ impl Service {
                 Snapshot {
                     record: rec,
                     positions: Arc::new(positions),
+                    rest,
                 },
                 last,
             );

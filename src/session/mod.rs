@@ -9,6 +9,8 @@
 //! - [`handles`]: `PUT /handles`, the hot path — the session's critical
 //!   section and the commit; [`solve`] is its blocking part (resolve the
 //!   handle set, factorize within the budget, solve, encode);
+//! - [`sketch`]: `/align` and `/strokes`, on the same critical section and
+//!   commit as the handles;
 //! - [`sessions`]: opening, reading and deleting sessions, expiry;
 //! - [`uploads`]: uploading, reading and deleting templates;
 //! - [`load`]: restoring templates and sessions from the store at start;
@@ -42,6 +44,7 @@ pub mod load;
 pub mod record;
 pub mod service;
 pub mod sessions;
+pub mod sketch;
 pub mod sketch_spec;
 pub mod slot;
 pub mod solve;
@@ -51,8 +54,8 @@ pub mod template;
 pub mod uploads;
 
 pub use cpu::{CpuPool, CpuStats, JobError};
-pub use encode::{Encoding, SolveFigures};
-pub use error::{Error, HandlePart, Location, SelectorPart};
+pub use encode::{AlignmentFigures, Encoding, FitFigures, SketchFigures, SolveFigures};
+pub use error::{CorrespondencePart, Error, HandlePart, Location, SelectorPart};
 pub use load::LoadReport;
 pub use record::SessionRecord;
 pub use service::{Service, Stats};
@@ -71,6 +74,8 @@ pub struct Answer {
     pub refactorized: Option<bool>,
     /// Phases in milliseconds, for Server-Timing (factorize only when it ran).
     pub timings_ms: Vec<(&'static str, f64)>,
+    /// The figures of a sketch answer, for its headers.
+    pub sketch: Option<SketchFigures>,
 }
 
 /// Run blocking work (store I/O) off the async executor.

@@ -5,15 +5,15 @@
 use serde::{Deserialize, Serialize};
 
 use super::spec::ResolvedHandle;
-use crate::deform::{Method, Params, Weights};
+use nalgebra::Matrix3;
+
+use crate::deform::{Constraints, Method, Params, Projection, Weight, Weights};
 
 /// Format version of [`SessionRecord`]; bumped on incompatible changes.
 pub const RECORD_VERSION: u32 = 1;
 
-/// The durable state of one session.
-///
-/// Strokes and alignment (a later release) join as further optional fields;
-/// `#[serde(default)]` keeps older records readable.
+/// The durable state of one session. Fields added after the first release
+/// are `#[serde(default)]`, so older records stay readable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SessionRecord {
     pub version: u32,
@@ -38,6 +38,56 @@ pub struct SessionRecord {
     /// Figures of the last solve, answered again by `GET /mesh`.
     #[serde(default)]
     pub last: LastSolve,
+    /// The similarity every alignment so far applied to the template
+    /// (column-major 4×4; `None`: none yet). The session's rest pose is the
+    /// template moved by it.
+    #[serde(default)]
+    pub alignment: Option<[f64; 16]>,
+    /// The sketch constraints of the last `/strokes`, if any.
+    #[serde(default)]
+    pub sketch: Option<SketchRecord>,
+}
+
+/// The sketch constraints a session keeps: they hold in every solve (handle
+/// moves included) until the next `/strokes` replaces them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SketchRecord {
+    /// Rows of the view rotation and its origin.
+    pub axes: [[f64; 3]; 3],
+    pub origin: [f64; 3],
+    /// (vertex, sketch target (u, v), weight) of the projection constraints.
+    pub points: Vec<(u32, [f64; 2], f64)>,
+    /// Rotation anchors of a gradient fit: (vertices, rotation rows).
+    #[serde(default)]
+    pub rotations: Vec<(Vec<u32>, [[f64; 3]; 3])>,
+    /// The fit that made them, and the sketch's counts (for the summary).
+    pub fit: super::sketch_spec::Fit,
+    pub strokes: usize,
+    pub correspondences: usize,
+}
+
+impl SketchRecord {
+    /// Add these constraints to `c`: the projection, and with `rotations`
+    /// (the gradient method) the rotation anchors. Weights that are not
+    /// finite and positive (a damaged record) are skipped.
+    pub fn apply_to(&self, c: &mut Constraints, rotations: bool) {
+        c.projection = Some(Projection {
+            axes: self.axes,
+            origin: self.origin,
+            points: self
+                .points
+                .iter()
+                .filter_map(|&(v, t, w)| Weight::new(w).map(|w| (v, t, w)))
+                .collect(),
+        });
+        if rotations {
+            c.rotations.extend(
+                self.rotations
+                    .iter()
+                    .map(|(set, r)| (set.clone(), Matrix3::from_fn(|i, j| r[i][j]))),
+            );
+        }
+    }
 }
 
 /// What the last acknowledged solve reported.

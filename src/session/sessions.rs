@@ -36,6 +36,7 @@ impl Service {
             Snapshot {
                 positions: Arc::new(t.mesh.positions.clone()),
                 record,
+                rest: t.mesh.clone(),
             },
             wall_ms(),
         ));
@@ -131,6 +132,7 @@ impl Service {
                     energy: last.energy,
                     max_constraint_error: last.max_constraint_error,
                     iterations: last.iterations,
+                    sketch: None,
                 };
                 encode::encode_session(
                     &slot.template,
@@ -149,6 +151,7 @@ impl Service {
             revision,
             refactorized: None,
             timings_ms: vec![("encode", encode_s * 1e3)],
+            sketch: None,
         })
     }
 
@@ -247,5 +250,7 @@ fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> 
         created_at: now.clone(),
         updated_at: now,
         last: LastSolve::default(),
+        alignment: None,
+        sketch: None,
     })
 }

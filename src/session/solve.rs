@@ -3,8 +3,11 @@
 //! changed, solve, check and encode the answer. Runs on the CPU pool; the
 //! critical section around it is [`super::handles`].
 
-use crate::deform::{DeformError, Layout, Method, Outcome, SolverError};
+use std::sync::Arc;
+
+use crate::deform::{DeformError, Deformer, Layout, Method, Outcome, SolverError};
 use crate::mesh::trimesh::storable;
+use crate::mesh::TriMesh;
 
 use super::budget::FactorBudget;
 use super::encode::{encode_session, Encoding, SolveFigures};
@@ -32,13 +35,15 @@ pub struct HandleUpdate<'a> {
     /// The acknowledged record and #V by 3 positions the update starts from.
     pub record: &'a SessionRecord,
     pub current: &'a [[f64; 3]],
+    /// The session's rest pose.
+    pub rest: &'a Arc<TriMesh>,
     pub spec: &'a HandlesSpec,
     pub budget: FactorBudget<'a>,
     pub enc: Encoding,
 }
 
 /// How a failed update leaves the engine state.
-enum Failure {
+pub(super) enum Failure {
     /// Keep it (it is consistent with the acknowledged state).
     Keep(Error),
     /// Drop it: it may be corrupt (a non-finite solution).
@@ -50,15 +55,12 @@ impl HandleUpdate<'_> {
     /// when `None`); it is handed back in every case but a corrupt solve, with
     /// its positions at the acknowledged ones whenever the update fails.
     pub fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Computed, Error>) {
-        let handles = match resolve_handles(
-            &self.template.mesh.positions,
-            &self.record.anchors,
-            self.spec,
-        ) {
+        let handles = match resolve_handles(&self.rest.positions, &self.record.anchors, self.spec) {
             Ok(h) => h,
             Err(e) => return (live, Err(e)),
         };
-        let mut live = live.unwrap_or_else(|| Live::new(self.template, self.record, self.current));
+        let mut live =
+            live.unwrap_or_else(|| Live::new(self.template, self.rest, self.record, self.current));
         match self.solve_and_encode(&mut live, handles) {
             Ok(c) => (Some(live), Ok(c)),
             Err(Failure::Keep(e)) => {
@@ -76,21 +78,25 @@ impl HandleUpdate<'_> {
         handles: Vec<ResolvedHandle>,
     ) -> Result<Computed, Failure> {
         let method = self.record.method;
-        let c = constraints(
+        let mut c = constraints(
             &self.record.anchors,
             self.record.roi.as_deref(),
             &handles,
             self.spec.weight,
             method == Method::Gradient,
         );
+        if let Some(sketch) = &self.record.sketch {
+            sketch.apply_to(&mut c, method == Method::Gradient);
+        }
         let layout = live.deformer.layout(&c).map_err(|e| {
             Failure::Keep(match e {
                 DeformError::Constraint(c) => constraint_error(c, &handles, self.spec),
                 e => deform_error(e, method),
             })
         })?;
-        let outcome =
-            solve_within_budget(live, &layout, &self.budget, method).map_err(Failure::Keep)?;
+        let held = live.fit.as_ref().map_or(0, Deformer::factor_bytes);
+        let outcome = solve_within_budget(&mut live.deformer, held, &layout, &self.budget, method)
+            .map_err(Failure::Keep)?;
         check_positions(&outcome.solution.positions, self.current.len())?;
         let figures = SolveFigures {
             revision: self.record.revision + 1,
@@ -98,6 +104,7 @@ impl HandleUpdate<'_> {
             energy: outcome.solution.energy.filter(|e| e.is_finite()),
             max_constraint_error: outcome.max_constraint_error,
             iterations: outcome.solution.iterations,
+            sketch: None,
         };
         let mut timings = vec![("solve", outcome.solve_s * 1e3)];
         if outcome.refactorized {
@@ -127,7 +134,7 @@ impl HandleUpdate<'_> {
 
 /// Refuse an answer that glTF cannot carry: never NaN (the engine state is
 /// then suspect and dropped), never a coordinate outside the f32 range.
-fn check_positions(positions: &[[f64; 3]], count: usize) -> Result<(), Failure> {
+pub(super) fn check_positions(positions: &[[f64; 3]], count: usize) -> Result<(), Failure> {
     if positions.len() != count || positions.iter().flatten().any(|c| !c.is_finite()) {
         return Err(Failure::Drop(Error::Internal(
             "the solver produced non-finite positions".into(),
@@ -146,15 +153,16 @@ fn check_positions(positions: &[[f64; 3]], count: usize) -> Result<(), Failure> 
 /// Prepare and solve `layout`; a new factorization happens under the
 /// budget's gate, sized to what the other sessions leave, and is accounted
 /// before the gate opens.
-fn solve_within_budget(
-    live: &mut Live,
+/// `held` is what the session's other deformers hold, accounted with this one.
+pub(super) fn solve_within_budget(
+    deformer: &mut Deformer,
+    held: usize,
     layout: &Layout,
     budget: &FactorBudget,
     method: Method,
 ) -> Result<Outcome, Error> {
-    if !live.deformer.needs_factorization(layout) {
-        return live
-            .deformer
+    if !deformer.needs_factorization(layout) {
+        return deformer
             .deform_layout(layout)
             .map_err(|e| deform_error(e, method));
     }
@@ -164,10 +172,9 @@ fn solve_within_budget(
         return Err(Error::FactorBudget);
     }
     // Checked after the symbolic analysis, before the factor is allocated.
-    live.deformer
-        .set_factor_limit(usize::try_from(available).unwrap_or(usize::MAX));
-    let outcome = live.deformer.deform_layout(layout);
-    budget.account(live.deformer.factor_bytes());
+    deformer.set_factor_limit(usize::try_from(available).unwrap_or(usize::MAX));
+    let outcome = deformer.deform_layout(layout);
+    budget.account(held + deformer.factor_bytes());
     match outcome {
         Ok(o) => Ok(o),
         Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
@@ -186,7 +193,7 @@ fn solve_within_budget(
 }
 
 /// A refusal of the engine, as the service reports it.
-fn deform_error(e: DeformError, method: Method) -> Error {
+pub(super) fn deform_error(e: DeformError, method: Method) -> Error {
     match e {
         DeformError::Constraint(c) => Error::Invalid {
             kind: "invalid-constraints",

@@ -288,7 +288,8 @@ pub fn resolve_handles(
 /// handles' vertices flattened in order, see [`constraint_error`]). With
 /// `rotations` (the `gradient` method), the rotation groups too: the anchors
 /// and every handle, each `transform` handle with its matrix's rotation, the
-/// others with the identity.
+/// others with the identity. A session's sketch constraints are added by
+/// [`SketchRecord::apply_to`](super::record::SketchRecord::apply_to).
 pub fn constraints(
     anchors: &[u32],
     roi: Option<&[u32]>,

@@ -117,6 +117,7 @@ impl Service {
             revision: 0,
             refactorized: None,
             timings_ms: vec![("encode", encode_s * 1e3)],
+            sketch: None,
         })
     }
 }

@@ -1,0 +1,562 @@
+//! `POST /v1/sessions/{id}/align` and `/strokes`: fitting the session's mesh
+//! to a sketch. The critical section and the commit are those of
+//! [`super::handles`]; the blocking job here runs the library's pipeline
+//! ([`crate::sketch::fit`]):
+//!
+//! 1. process the strokes and snap the correspondences ([`Sketch::new`]);
+//! 2. align (always for `/align`, unless `align: false` for `/strokes`): the
+//!    similarity moves the session's rest pose, its current positions and its
+//!    handle targets, and composes with earlier alignments, so selectors,
+//!    translation targets and anchors refer to the aligned rest from then on;
+//! 3. `/strokes` only: replace the session's sketch constraints and fit with
+//!    the requested method, the session's handles holding in the same solve
+//!    (an empty stroke list clears the sketch constraints and solves the
+//!    handles alone).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Matrix4};
+
+use super::budget::FactorBudget;
+use super::encode::{
+    encode_session, AlignmentFigures, Encoding, FitFigures, SketchFigures, SolveFigures,
+};
+use super::error::{CorrespondencePart, Location};
+use super::handles::{elapsed_ms, lock_for_change};
+use super::record::{now_rfc3339, LastSolve, SessionRecord, SketchRecord};
+use super::service::Service;
+use super::sketch_spec::{Fit, SketchSpec};
+use super::slot::{apply_affine, Live, Slot, Snapshot};
+use super::solve::{check_positions, deform_error, solve_within_budget, Failure};
+use super::spec::constraints;
+use super::template::Template;
+use super::{Answer, Error};
+use crate::deform::{DeformError, Deformer, Method, Weight};
+use crate::mesh::TriMesh;
+use crate::sketch::fit::{fit, FitError, FitOptions, Sketch, SketchError};
+use crate::sketch::stroke::Stroke;
+
+/// Which sketch operation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SketchKind {
+    /// `POST /align`: similarity alignment only.
+    Align,
+    /// `POST /strokes`: alignment (unless `align: false`), then the fit.
+    Strokes,
+}
+
+/// A computed (not yet acknowledged) sketch update.
+struct Computed {
+    record: SessionRecord,
+    positions: Vec<[f64; 3]>,
+    rest: Arc<TriMesh>,
+    figures: SolveFigures,
+    factorize_s: f64,
+    solve_s: f64,
+    encode_s: f64,
+    body: Vec<u8>,
+}
+
+impl Service {
+    /// Align the session to a sketch (`/align`) or fit it (`/strokes`).
+    pub async fn sketch(
+        self: &Arc<Self>,
+        id: &str,
+        kind: SketchKind,
+        spec: SketchSpec,
+        if_match: Option<Vec<u64>>,
+        enc: Encoding,
+        deadline: Instant,
+    ) -> Result<Answer, Error> {
+        let slot = self.slot(id)?;
+        let svc = self.clone();
+        tokio::spawn(async move {
+            svc.sketch_locked(slot, kind, spec, if_match, enc, deadline)
+                .await
+        })
+        .await
+        .map_err(|e| Error::Internal(format!("update task failed: {e}")))?
+    }
+
+    async fn sketch_locked(
+        self: Arc<Self>,
+        slot: Arc<Slot>,
+        kind: SketchKind,
+        spec: SketchSpec,
+        if_match: Option<Vec<u64>>,
+        enc: Encoding,
+        deadline: Instant,
+    ) -> Result<Answer, Error> {
+        let t0 = Instant::now();
+        let (mut guard, snap) = lock_for_change(&slot, if_match.as_deref(), deadline).await?;
+        let permit = self.cpu.acquire(deadline).await?;
+        let wait_ms = elapsed_ms(t0);
+        let live = guard.live.take();
+        let (svc, job_slot, job_snap) = (self.clone(), slot.clone(), snap.clone());
+        let job = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            let update = SketchUpdate {
+                template: &job_slot.template,
+                snap: &job_snap,
+                spec: &spec,
+                kind,
+                budget: FactorBudget {
+                    total: svc.config.sessions.max_factor_bytes,
+                    used: &svc.factor_total,
+                    mine: &job_slot.factor_bytes,
+                    gate: &svc.factor_gate,
+                },
+                enc,
+            };
+            update.run(live)
+        })
+        .await;
+        let (live, result) = match job {
+            Ok(x) => x,
+            Err(e) => {
+                self.account(&slot, 0);
+                return Err(Error::Internal(format!("the sketch task failed: {e}")));
+            }
+        };
+        let bytes = live.as_ref().map_or(0, Live::factor_bytes);
+        let computed = match result {
+            Ok(c) => c,
+            Err(e) => {
+                guard.live = live;
+                self.account(&slot, bytes);
+                return Err(e);
+            }
+        };
+        if Instant::now() > deadline {
+            self.account(&slot, 0);
+            return Err(Error::Timeout);
+        }
+        let tp = Instant::now();
+        let revision = computed.record.revision;
+        let refactorized = computed.figures.refactorized;
+        let sketch = computed.figures.sketch.clone();
+        let stored = self
+            .commit(
+                &slot,
+                computed.record,
+                Arc::new(computed.positions),
+                computed.rest,
+            )
+            .await;
+        if let Err(e) = stored {
+            self.account(&slot, 0);
+            return Err(e);
+        }
+        let persist_ms = elapsed_ms(tp);
+        guard.live = live;
+        self.account(&slot, bytes);
+        if refactorized {
+            metrics::counter!("deformd_factorizations_total").increment(1);
+        }
+        let mut timings = vec![("wait", wait_ms)];
+        if refactorized {
+            timings.push(("factorize", computed.factorize_s * 1e3));
+        }
+        timings.push(("solve", computed.solve_s * 1e3));
+        timings.push(("encode", computed.encode_s * 1e3));
+        timings.push(("persist", persist_ms));
+        Ok(Answer {
+            body: computed.body,
+            content_type: enc.media_type(),
+            revision,
+            refactorized: Some(refactorized),
+            timings_ms: timings,
+            sketch,
+        })
+    }
+}
+
+/// One sketch update, as the blocking job sees it.
+struct SketchUpdate<'a> {
+    template: &'a Template,
+    snap: &'a Snapshot,
+    spec: &'a SketchSpec,
+    kind: SketchKind,
+    budget: FactorBudget<'a>,
+    enc: Encoding,
+}
+
+/// The session state a sketch update works on: rest pose, positions and
+/// record, aligned when the update aligned them.
+struct State {
+    rest: Arc<TriMesh>,
+    positions: Vec<[f64; 3]>,
+    record: SessionRecord,
+    alignment: Option<AlignmentFigures>,
+}
+
+impl SketchUpdate<'_> {
+    fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Computed, Error>) {
+        let sketch = match self.sketch() {
+            Ok(s) => s,
+            Err(e) => return (live, Err(e)),
+        };
+        let mut state = State {
+            rest: self.snap.rest.clone(),
+            positions: self.snap.positions.to_vec(),
+            record: self.snap.record.clone(),
+            alignment: None,
+        };
+        let mut live = live;
+        if self.kind == SketchKind::Align || self.spec.align {
+            if let Err(e) = self.align(&sketch, &mut state) {
+                return (live, Err(e));
+            }
+            // The rest pose moved: the engine state is rebuilt on it.
+            live = None;
+        }
+        let mut live = live.unwrap_or_else(|| {
+            Live::new(self.template, &state.rest, &state.record, &state.positions)
+        });
+        match self.finish(&sketch, state, &mut live) {
+            Ok(c) => (Some(live), Ok(c)),
+            Err(Failure::Keep(e)) => {
+                live.set_positions(&self.snap.positions);
+                let keep = self.kind == SketchKind::Strokes && !self.spec.align;
+                (keep.then_some(live), Err(e))
+            }
+            Err(Failure::Drop(e)) => (None, Err(e)),
+        }
+    }
+
+    /// The processed sketch, its refusals located in the request.
+    fn sketch(&self) -> Result<Sketch, Error> {
+        let strokes: Vec<Stroke> = self
+            .spec
+            .strokes
+            .iter()
+            .map(|s| Stroke {
+                points: s.points.clone(),
+                closed: s.closed,
+            })
+            .collect();
+        let pairs: Vec<(usize, [f64; 2], u32)> = self
+            .spec
+            .correspondences
+            .iter()
+            .map(|c| (c.stroke, c.point, c.vertex))
+            .collect();
+        Sketch::new(
+            &self.spec.view,
+            &strokes,
+            &self.spec.smoothing,
+            &pairs,
+            self.snap.rest.positions.len(),
+        )
+        .map_err(sketch_error)
+    }
+
+    /// Align the state to the pins: rest pose, positions and handle targets
+    /// move by the similarity, which composes with the earlier ones.
+    fn align(&self, sketch: &Sketch, state: &mut State) -> Result<(), Error> {
+        let n = state.positions.len() as f64;
+        let mut centroid = [0.0; 3];
+        for p in &state.positions {
+            for d in 0..3 {
+                centroid[d] += p[d] / n;
+            }
+        }
+        let a = sketch
+            .align(&state.positions, centroid)
+            .map_err(sketch_error)?;
+        let m = a.matrix();
+        let moved =
+            |p: &[[f64; 3]]| -> Vec<[f64; 3]> { p.iter().map(|&q| apply_affine(&m, q)).collect() };
+        state.rest = Arc::new(TriMesh {
+            positions: moved(&state.rest.positions),
+            triangles: state.rest.triangles.clone(),
+        });
+        state.positions = moved(&state.positions);
+        let r = a.similarity.rotation;
+        for h in &mut state.record.handles {
+            h.targets = moved(&h.targets);
+            h.rotation = h
+                .rotation
+                .map(|hr| rows(&(r * Matrix3::from_fn(|i, j| hr[i][j]) * r.transpose())));
+        }
+        let total = match state.record.alignment {
+            Some(old) => Matrix4::from_column_slice(&m) * Matrix4::from_column_slice(&old),
+            None => Matrix4::from_column_slice(&m),
+        };
+        state.record.alignment = Some(std::array::from_fn(|k| total[k]));
+        state.alignment = Some(AlignmentFigures {
+            matrix: m,
+            scale: a.similarity.scale,
+            rms: a.rms,
+            coplanar: a.coplanar,
+        });
+        Ok(())
+    }
+
+    /// Fit (for `/strokes`), then the new record and the encoded answer.
+    fn finish(
+        &self,
+        sketch: &Sketch,
+        mut state: State,
+        live: &mut Live,
+    ) -> Result<Computed, Failure> {
+        let (mut factorize_s, mut solve_s, mut refactorized) = (0.0, 0.0, false);
+        let mut energy = None;
+        let mut max_error = 0.0;
+        let mut iterations = 0;
+        let mut fit_figures = None;
+        if self.kind == SketchKind::Strokes {
+            let method = match self.spec.fit {
+                Fit::Gradient => Some(Method::Gradient),
+                Fit::Lse => Some(Method::Lse),
+                Fit::Arap => Some(Method::Arap),
+                Fit::None => None,
+            };
+            let clearing = self.spec.strokes.is_empty();
+            state.record.sketch = None;
+            let solve_method = if clearing {
+                Some(state.record.method)
+            } else {
+                method
+            };
+            if let Some(method) = solve_method {
+                let rotations = method == Method::Gradient;
+                let base = constraints(
+                    &state.record.anchors,
+                    state.record.roi.as_deref(),
+                    &state.record.handles,
+                    state.record.weight.and_then(Weight::new),
+                    rotations,
+                );
+                let held = if method == state.record.method {
+                    live.fit.as_ref().map_or(0, Deformer::factor_bytes)
+                } else {
+                    live.deformer.factor_bytes()
+                };
+                let deformer =
+                    live.deformer_for(method, self.template, &state.rest, &state.positions);
+                let mut solve = |c: &crate::deform::Constraints| -> Result<_, Error> {
+                    let layout = deformer.layout(c).map_err(|e| match e {
+                        DeformError::Constraint(ce) => stored_constraint_error(ce),
+                        e => deform_error(e, method),
+                    })?;
+                    let o = solve_within_budget(deformer, held, &layout, &self.budget, method)?;
+                    let p = o.solution.positions.clone();
+                    Ok((o, p))
+                };
+                let (outcome, positions, record_sketch) = if clearing {
+                    let (o, p) = solve(&base).map_err(Failure::Keep)?;
+                    (o, p, None)
+                } else {
+                    let weight = Weight::new(self.spec.weights.beta / self.spec.weights.alpha)
+                        .ok_or_else(|| {
+                            Failure::Keep(Error::Invalid {
+                                kind: "invalid-value",
+                                detail: "beta / alpha must be a finite number > 0".into(),
+                                at: None,
+                            })
+                        })?;
+                    let options = FitOptions {
+                        weight,
+                        auto_correspond: self.spec.auto_correspond,
+                        rotations,
+                    };
+                    let fitted = fit(
+                        sketch,
+                        &state.rest,
+                        &self.template.topology,
+                        &base,
+                        &options,
+                        &mut solve,
+                    )
+                    .map_err(|e| match e {
+                        FitError::Sketch(s) => Failure::Keep(sketch_error(s)),
+                        FitError::Solve(e) => Failure::Keep(e),
+                    })?;
+                    fit_figures = Some(FitFigures {
+                        method: self.spec.fit,
+                        rms: fitted.rms,
+                        matched: fitted.matched,
+                        rounds: fitted.rounds,
+                    });
+                    let record =
+                        self.sketch_record(sketch, &fitted.constraints, base.rotations.len());
+                    (fitted.outcome, fitted.positions, Some(record))
+                };
+                check_positions(&positions, state.positions.len())?;
+                refactorized = outcome.refactorized;
+                factorize_s = outcome.factorize_s;
+                solve_s = outcome.solve_s;
+                energy = outcome.solution.energy.filter(|e| e.is_finite());
+                max_error = outcome.max_constraint_error;
+                iterations = outcome.solution.iterations;
+                live.set_positions(&positions);
+                state.positions = positions;
+                state.record.sketch = record_sketch;
+            } else {
+                // fit "none": align only; the sketch adds no constraint.
+                fit_figures = Some(FitFigures {
+                    method: Fit::None,
+                    rms: fit_rms(sketch, &state.rest, self.template, &state.positions),
+                    matched: 0,
+                    rounds: 0,
+                });
+                state.record.sketch = Some(SketchRecord {
+                    points: Vec::new(),
+                    rotations: Vec::new(),
+                    ..self.sketch_record(sketch, &Default::default(), 0)
+                });
+            }
+        }
+        let record = &mut state.record;
+        record.revision += 1;
+        record.updated_at = now_rfc3339();
+        if self.kind == SketchKind::Strokes {
+            record.last = LastSolve {
+                energy,
+                max_constraint_error: max_error,
+                iterations,
+            };
+        }
+        let figures = SolveFigures {
+            revision: record.revision,
+            refactorized,
+            energy: record.last.energy,
+            max_constraint_error: record.last.max_constraint_error,
+            iterations: record.last.iterations,
+            sketch: Some(SketchFigures {
+                alignment: state.alignment.clone(),
+                fit: fit_figures,
+            }),
+        };
+        let mut timings = vec![("solve", solve_s * 1e3)];
+        if refactorized {
+            timings.push(("factorize", factorize_s * 1e3));
+        }
+        let (body, encode_s) = encode_session(
+            self.template,
+            &record.id,
+            &state.positions,
+            &figures,
+            &timings,
+            self.enc,
+        )
+        .map_err(|e| Failure::Keep(Error::Internal(e.to_string())))?;
+        Ok(Computed {
+            record: state.record,
+            positions: state.positions,
+            rest: state.rest,
+            figures,
+            factorize_s,
+            solve_s,
+            encode_s,
+            body,
+        })
+    }
+
+    /// What the session keeps of a fit: the projection points of its last
+    /// solve and the rotation anchors it added after the `base` ones.
+    fn sketch_record(
+        &self,
+        sketch: &Sketch,
+        c: &crate::deform::Constraints,
+        base_rotations: usize,
+    ) -> SketchRecord {
+        let r = sketch.frame.rotation;
+        SketchRecord {
+            axes: rows(&r),
+            origin: [
+                sketch.frame.origin.x,
+                sketch.frame.origin.y,
+                sketch.frame.origin.z,
+            ],
+            points: c.projection.as_ref().map_or_else(Vec::new, |p| {
+                p.points.iter().map(|&(v, t, w)| (v, t, w.get())).collect()
+            }),
+            rotations: c
+                .rotations
+                .iter()
+                .skip(base_rotations)
+                .map(|(set, m)| (set.clone(), rows(m)))
+                .collect(),
+            fit: self.spec.fit,
+            strokes: self.spec.strokes.len(),
+            correspondences: self.spec.correspondences.len(),
+        }
+    }
+}
+
+/// The fit RMS of `positions` without fitting (`fit: "none"`): 0 without strokes.
+fn fit_rms(sketch: &Sketch, rest: &TriMesh, template: &Template, positions: &[[f64; 3]]) -> f64 {
+    let samples = sketch.samples();
+    if samples.is_empty() {
+        return 0.0;
+    }
+    let extractor =
+        crate::sketch::contour::ContourExtractor::with_topology(rest, &template.topology);
+    extractor
+        .extract(positions, &sketch.frame)
+        .ok()
+        .and_then(|v| crate::sketch::contour::outline_rms(&samples, &v.outline).ok())
+        .unwrap_or(f64::NAN)
+}
+
+/// Rows of a 3×3 matrix.
+fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|i| [m[(i, 0)], m[(i, 1)], m[(i, 2)]])
+}
+
+/// An engine refusal of a fit's constraints. The sketch's were checked when
+/// the sketch was processed and the handles' when they were stored, so this
+/// is a damaged record.
+fn stored_constraint_error(e: crate::deform::ConstraintError) -> Error {
+    Error::Internal(format!("the session's stored constraints are refused: {e}"))
+}
+
+/// A refusal of the sketch, located in the request.
+fn sketch_error(e: SketchError) -> Error {
+    let detail = e.to_string();
+    let at_corr = |index, part| Location::Correspondence { index, part };
+    match e {
+        SketchError::View(_) => Error::invalid("invalid-view", detail, Location::View),
+        SketchError::Stroke { stroke, error } => Error::invalid(
+            "invalid-stroke",
+            detail,
+            Location::Stroke {
+                stroke,
+                point: error.point(),
+            },
+        ),
+        SketchError::NoStroke { correspondence, .. } => Error::invalid(
+            "index-out-of-range",
+            detail,
+            at_corr(correspondence, CorrespondencePart::Stroke),
+        ),
+        SketchError::Vertex {
+            correspondence,
+            vertex,
+            count,
+        } => Error::IndexOutOfRange {
+            index: vertex as u64,
+            count,
+            at: at_corr(correspondence, CorrespondencePart::Vertex),
+        },
+        SketchError::Snap { correspondence, .. } => Error::invalid(
+            "invalid-value",
+            detail,
+            at_corr(correspondence, CorrespondencePart::Point),
+        ),
+        SketchError::Align(_) => {
+            Error::invalid("alignment-failed", detail, Location::Correspondences)
+        }
+        SketchError::Anchor { correspondence, .. } => Error::invalid(
+            "invalid-correspondence",
+            detail,
+            at_corr(correspondence, CorrespondencePart::Whole),
+        ),
+        SketchError::Contour(_) | SketchError::Correspond(_) => {
+            Error::invalid("invalid-sketch", detail, Location::Strokes)
+        }
+    }
+}
