@@ -170,7 +170,8 @@ impl KeyedSystem {
     /// given to [`rebuild`](Self::rebuild), all in world coordinates; the
     /// depth gauge pulls projected vertices towards their depth in
     /// `reference` (#V by 3, the positions the solve starts from). Writes #V
-    /// by 3 world positions into `out`.
+    /// by 3 world positions into `out`, the eliminated rows exactly their
+    /// `known_values`.
     pub fn solve(
         &mut self,
         layout: &Layout,
@@ -250,6 +251,13 @@ impl KeyedSystem {
                 out[(i, d)] = (0..3).map(|e| r[(e, d)] * cam[(i, e)]).sum();
             }
         }
+        // Eliminated vertices take their world values exactly: the round
+        // trip through the frame would move an anchor by rounding.
+        for (p, &k) in main.known().iter().enumerate() {
+            for d in 0..3 {
+                out[(k, d)] = known_values[(p, d)];
+            }
+        }
         Ok(())
     }
 
@@ -276,5 +284,62 @@ impl KeyedSystem {
         self.prepared.as_ref().map_or(0, |p| {
             p.systems.iter().map(FixedQuadratic::factor_len).sum()
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Rotation3;
+
+    use crate::deform::laplacian::Laplacian;
+    use crate::deform::{Constraints, Layout, PreparedMethod, Projection, Weight, Weights};
+    use crate::mesh::{Topology, TriMesh};
+
+    /// A 4 by 4 vertex grid on [0, 3]², bumped in z.
+    fn grid() -> TriMesh {
+        let p = (0..16)
+            .map(|i| {
+                let (x, y) = ((i % 4) as f64, (i / 4) as f64);
+                [x, y, 0.1 * (x * y).sin()]
+            })
+            .collect();
+        let mut t = Vec::new();
+        for j in 0..3 {
+            for i in 0..3 {
+                let a = j * 4 + i;
+                t.push([a, a + 1, a + 5]);
+                t.push([a, a + 5, a + 4]);
+            }
+        }
+        TriMesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn held_vertices_keep_their_values_exactly_through_an_oblique_frame() {
+        let mesh = grid();
+        let topology = Topology::build(&mesh);
+        let r = Rotation3::from_euler_angles(0.3, -0.7, 1.1).into_inner();
+        let target = [3.25, 3.5, 0.75];
+        let w = Weight::new(1.0).unwrap();
+        let c = Constraints {
+            anchors: vec![0, 1, 2, 3],
+            handles: vec![(15, target)],
+            projection: Some(Projection {
+                axes: [0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]),
+                origin: [0.3, -0.2, 0.1],
+                points: vec![(5, [0.4, 1.2], w), (10, [-0.3, 2.0], w)],
+            }),
+            ..Default::default()
+        };
+        let layout = Layout::resolve(&mesh.positions, &topology, &c).unwrap();
+        let mut lap = Laplacian::new(&mesh, &topology, Weights::Cotangent);
+        lap.prepare(&layout).unwrap();
+        let x = lap
+            .solve(&layout, &mesh.positions, 1, 0.0)
+            .unwrap()
+            .positions;
+        assert_eq!(&x[..4], &mesh.positions[..4]);
+        assert_eq!(x[15], target);
+        assert!(x[5] != mesh.positions[5], "the sketch moves its points");
     }
 }
