@@ -8,7 +8,8 @@ use std::sync::Arc;
 
 use deformd::deform::lse::Lse;
 use deformd::deform::{
-    Constraints, Deformer, Layout, Method, Params, PreparedMethod, Weight, Weights,
+    Constraints, DeformError, Deformer, Layout, Method, Params, PreparedMethod, Projection,
+    SolverError, Weight, Weights,
 };
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -234,4 +235,57 @@ fn deformer_facade_runs_lse() {
     let again = d.deform(&c).unwrap();
     assert!(!again.refactorized);
     assert!(max_err(&again.solution.positions, &out.solution.positions) < 1e-12);
+}
+
+/// Sketch points in the view with rows `axes` (origin 0) at the projections
+/// of the rest positions of `vertices` moved by (0.2, −0.1, 0.3).
+fn sketch_constraints(m: &TriMesh, axes: Matrix3<f64>, vertices: &[usize]) -> Constraints {
+    let w = Weight::new(1.0).unwrap();
+    Constraints {
+        projection: Some(Projection {
+            axes: [0, 1, 2].map(|r| [axes[(r, 0)], axes[(r, 1)], axes[(r, 2)]]),
+            origin: [0.0; 3],
+            points: vertices
+                .iter()
+                .map(|&v| {
+                    let c = axes * (Vector3::from(m.positions[v]) + Vector3::new(0.2, -0.1, 0.3));
+                    (v as u32, [c.x, c.y], w)
+                })
+                .collect(),
+        }),
+        ..Default::default()
+    }
+}
+
+// An oblique view is refused before the prepared system changes: the layout
+// prepared before still solves, as before.
+#[test]
+fn a_refused_view_leaves_the_prepared_system_usable() {
+    let (m, _) = strip();
+    let topo = Arc::new(Topology::build(&m));
+    let params = Params {
+        method: Method::Lse,
+        weights: Weights::Cotangent,
+        iterations: 1,
+        tolerance: 0.0,
+    };
+    let mut d = Deformer::new(Arc::new(m.clone()), topo, params);
+    let vertices: Vec<usize> = (0..m.positions.len()).step_by(2).collect();
+    let xz = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+    let oblique = Rotation3::from_euler_angles(0.3, -0.7, 1.1).into_inner();
+    let plane = sketch_constraints(&m, xz, &vertices);
+    let first = d.deform(&plane).unwrap();
+    let refused = d.deform(&sketch_constraints(&m, oblique, &vertices));
+    assert!(
+        matches!(
+            refused,
+            Err(DeformError::Solver(SolverError::Unsupported(_)))
+        ),
+        "{refused:?}"
+    );
+    // From the same start (the depth gauge holds the start's depth).
+    d.reset();
+    let again = d.deform(&plane).unwrap();
+    assert!(!again.refactorized);
+    assert_eq!(again.solution.positions, first.solution.positions);
 }

@@ -309,6 +309,22 @@ impl PreparedMethod for Lse {
 
     fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
         let op = self.op.as_ref().map_err(Clone::clone)?;
+        // Projection constraints (docs/algorithms.md §8): the coupled 3n
+        // system has no per-coordinate frame to rotate into, so a view along
+        // coordinate axes (the plane views) is needed; its in-view
+        // coordinates are then single unknowns with the point's weight, and
+        // its depth gets the gauge. Another view is refused before anything
+        // changes, so the system prepared before stays usable.
+        let view_axes = layout
+            .projection()
+            .map(|pl| {
+                signed_axes(pl.axes()).ok_or_else(|| {
+                    SolverError::Unsupported(
+                        "lse fits sketches drawn in a plane view (xz, xy or yz) only".into(),
+                    )
+                })
+            })
+            .transpose()?;
         let n = self.n;
         self.soft3.clear();
         for d in 0..3 {
@@ -320,18 +336,7 @@ impl PreparedMethod for Lse {
             self.known3
                 .extend(layout.known().iter().map(|&v| d * n + v));
         }
-        // Projection constraints (docs/algorithms.md §8): the coupled 3n
-        // system has no per-coordinate frame to rotate into, so a view along
-        // coordinate axes (the plane views) is needed; its in-view
-        // coordinates are then single unknowns with the point's weight, and
-        // its depth gets the gauge.
-        self.view_axes = None;
-        if let Some(pl) = layout.projection() {
-            let axes = signed_axes(pl.axes()).ok_or_else(|| {
-                SolverError::Unsupported(
-                    "lse fits sketches drawn in a plane view (xz, xy or yz) only".into(),
-                )
-            })?;
+        if let (Some(pl), Some(axes)) = (layout.projection(), view_axes) {
             let gauge = DEPTH_GAUGE * mean_diagonal(&op.q);
             for &(v, w) in pl.points() {
                 self.soft3.push((axes[0].0 * n + v, w));
@@ -340,8 +345,8 @@ impl PreparedMethod for Lse {
             for &v in pl.gauge() {
                 self.soft3.push((axes[2].0 * n + v, gauge));
             }
-            self.view_axes = Some(axes);
         }
+        self.view_axes = view_axes;
         self.system
             .rebuild(layout, &op.q, &self.known3, &self.soft3, None)?;
         Ok(())
