@@ -186,6 +186,9 @@ pub struct ProjectedLayout {
     /// One projected vertex per component that nothing but projected points
     /// holds: its depth is gauged.
     gauge: Vec<usize>,
+    /// Per entry of `gauge`: the projected vertices of its component, in
+    /// vertex order (`gauge` is their first).
+    gauge_groups: Vec<Vec<usize>>,
 }
 
 impl ProjectedLayout {
@@ -210,6 +213,23 @@ impl ProjectedLayout {
     /// biasing the shape (docs/algorithms.md §5.5).
     pub fn gauge(&self) -> &[usize] {
         &self.gauge
+    }
+
+    /// The gauge of a system that eliminates the sorted `eliminated`
+    /// vertices (a method's vertices without energy): per component of
+    /// [`gauge`](Self::gauge), its first projected vertex that stays an
+    /// unknown, so that the gauge holds the component (none when every
+    /// projected vertex of the component is eliminated). Equals `gauge()`
+    /// when no gauged vertex is eliminated.
+    pub fn gauge_avoiding(&self, eliminated: &[usize]) -> Vec<usize> {
+        self.gauge_groups
+            .iter()
+            .filter_map(|g| {
+                g.iter()
+                    .copied()
+                    .find(|v| eliminated.binary_search(v).is_err())
+            })
+            .collect()
     }
 
     /// Target `d` (0: u, 1: v) of point `k` as a camera coordinate of `R p`.
@@ -271,7 +291,7 @@ impl ProjectedLayout {
         pr: &Projection,
         entries: &[Option<usize>],
         roles: &[Role],
-        gauge: Vec<usize>,
+        gauge_groups: Vec<Vec<usize>>,
     ) -> (ProjectedLayout, [u64; 9]) {
         let axes = Matrix3::from_fn(|r, c| pr.axes[r][c]);
         let mut points = Vec::new();
@@ -292,7 +312,8 @@ impl ProjectedLayout {
                 axes,
                 points,
                 targets,
-                gauge,
+                gauge: gauge_groups.iter().map(|g| g[0]).collect(),
+                gauge_groups,
             },
             bits,
         )
@@ -409,8 +430,8 @@ impl Layout {
         // gauged).
         let ncomp = topology.component_count();
         let mut held = vec![false; ncomp];
-        // Per component held by projected points only: its first one.
-        let mut gauge_of = vec![None; ncomp];
+        // Per component: its free projected vertices, in vertex order.
+        let mut pulled_in: Vec<Vec<usize>> = vec![Vec::new(); ncomp];
         for (v, r) in roles.iter().enumerate() {
             if let Some(comp) = topology.component_of(v) {
                 let pulled = projected
@@ -418,18 +439,21 @@ impl Layout {
                     .is_some_and(|(_, e)| e[v].is_some() && *r == Role::Free);
                 if *r != Role::Free {
                     held[comp] = true;
-                } else if pulled && gauge_of[comp].is_none() {
-                    gauge_of[comp] = Some(v);
+                } else if pulled {
+                    pulled_in[comp].push(v);
                 }
             }
         }
-        let mut gauge: Vec<usize> = (0..ncomp)
-            .filter(|&k| !held[k])
-            .filter_map(|k| gauge_of[k])
+        // Components held by projected points only, gauged at their first.
+        let mut gauge_groups: Vec<Vec<usize>> = pulled_in
+            .into_iter()
+            .zip(&held)
+            .filter(|(g, &h)| !h && !g.is_empty())
+            .map(|(g, _)| g)
             .collect();
-        gauge.sort_unstable();
-        for &v in &gauge {
-            if let Some(comp) = topology.component_of(v) {
+        gauge_groups.sort_unstable_by_key(|g| g[0]);
+        for g in &gauge_groups {
+            if let Some(comp) = topology.component_of(g[0]) {
                 held[comp] = true;
             }
         }
@@ -463,7 +487,7 @@ impl Layout {
         let soft_targets = Mat::from_fn(soft.len(), 3, |i, d| target[soft[i].0][d]);
         let (projection, view) = match projected {
             Some((p, entries)) => {
-                let (pl, bits) = ProjectedLayout::new(p, &entries, &roles, gauge);
+                let (pl, bits) = ProjectedLayout::new(p, &entries, &roles, gauge_groups);
                 (Some(pl), Some(bits))
             }
             None => (None, None),

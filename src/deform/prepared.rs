@@ -39,6 +39,8 @@ struct Prepared {
     stamp: u64,
     /// One system; or, with a projection, the in-view and the depth system.
     systems: Vec<FixedQuadratic>,
+    /// The vertices the depth system gauges (empty without a projection).
+    gauge: Vec<usize>,
 }
 
 /// A prepared system and the layout key it answers for.
@@ -121,10 +123,14 @@ impl KeyedSystem {
             }
         };
         let mut systems = vec![main];
-        if let Some(p) = projection {
+        // A gauged vertex the method eliminates (it has no energy) would
+        // leave its component's depth free: the next projected vertex of the
+        // component takes the gauge.
+        let gauged = projection.map_or_else(Vec::new, |p| p.gauge_avoiding(known));
+        if projection.is_some() {
             let gauge = DEPTH_GAUGE * systems[0].mean_diagonal();
             let mut depth_soft = soft.to_vec();
-            depth_soft.extend(p.gauge().iter().map(|&v| (v, gauge)));
+            depth_soft.extend(gauged.iter().map(|&v| (v, gauge)));
             let depth = match depth {
                 Some(mut d) => {
                     d.set_soft(&depth_soft)?;
@@ -141,6 +147,7 @@ impl KeyedSystem {
             key: layout.key().clone(),
             stamp: new_stamp(),
             systems,
+            gauge: gauged,
         });
         Ok(())
     }
@@ -184,11 +191,8 @@ impl KeyedSystem {
         if !self.fits(layout) {
             return Err(SolverError::NotPrepared);
         }
-        let systems = &mut self
-            .prepared
-            .as_mut()
-            .ok_or(SolverError::NotPrepared)?
-            .systems;
+        let Prepared { systems, gauge, .. } =
+            self.prepared.as_mut().ok_or(SolverError::NotPrepared)?;
         let Some(pl) = layout.projection() else {
             return systems[0].solve_into(b, known_values, soft_targets, out);
         };
@@ -216,11 +220,11 @@ impl KeyedSystem {
                 pl.camera_target(i - ns, e)
             }
         });
-        let depth_targets = Mat::from_fn(ns + pl.gauge().len(), 1, |i, _| {
+        let depth_targets = Mat::from_fn(ns + gauge.len(), 1, |i, _| {
             if i < ns {
                 sc[(i, 2)]
             } else {
-                let v = pl.gauge()[i - ns];
+                let v = gauge[i - ns];
                 reference.get(v).map_or(0.0, |&p| pl.depth(p))
             }
         });
@@ -341,5 +345,66 @@ mod tests {
         assert_eq!(&x[..4], &mesh.positions[..4]);
         assert_eq!(x[15], target);
         assert!(x[5] != mesh.positions[5], "the sketch moves its points");
+    }
+
+    // A vertex only in a degenerate face has no energy and is eliminated; as
+    // the first projected vertex of a part held by its sketch alone it would
+    // take the depth gauge with it and leave the part's depth free. The next
+    // projected vertex takes the gauge: the answer is the one without the
+    // point on that vertex, and the gauged depth is kept.
+    #[test]
+    fn a_gauge_on_a_vertex_without_energy_moves_to_the_next_point() {
+        let g = grid();
+        let (a, b) = (g.positions[0], g.positions[1]);
+        let mut p = vec![[
+            0.5 * (a[0] + b[0]),
+            0.5 * (a[1] + b[1]),
+            0.5 * (a[2] + b[2]),
+        ]];
+        p.extend(g.positions.iter().copied());
+        let mut t: Vec<[u32; 3]> = g.triangles.iter().map(|t| t.map(|i| i + 1)).collect();
+        t.push([1, 2, 0]);
+        let mesh = TriMesh::new(p, t).unwrap();
+        let topology = Topology::build(&mesh);
+        let r = Rotation3::from_euler_angles(0.3, -0.7, 1.1).into_inner();
+        let w = Weight::new(1.0).unwrap();
+        let sketch = |vertices: &[u32]| Constraints {
+            projection: Some(Projection {
+                axes: [0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]),
+                origin: [0.0; 3],
+                points: vertices
+                    .iter()
+                    .map(|&v| {
+                        let q = mesh.positions[v as usize];
+                        let c = r * nalgebra::Vector3::new(q[0] + 0.2 * q[1], q[1], q[2]);
+                        (v, [c.x, c.y], w)
+                    })
+                    .collect(),
+            }),
+            ..Default::default()
+        };
+        let solve = |c: &Constraints| {
+            let layout = Layout::resolve(&mesh.positions, &topology, c).unwrap();
+            let mut lap = Laplacian::new(&mesh, &topology, Weights::Cotangent);
+            lap.prepare(&layout).unwrap();
+            let x = lap
+                .solve(&layout, &mesh.positions, 1, 0.0)
+                .unwrap()
+                .positions;
+            (layout, x)
+        };
+        let (with, x) = solve(&sketch(&[0, 4, 8, 11, 16]));
+        let (without, y) = solve(&sketch(&[4, 8, 11, 16]));
+        assert_eq!(with.projection().unwrap().gauge(), &[0]);
+        assert_eq!(with.projection().unwrap().gauge_avoiding(&[0]), vec![4]);
+        assert_eq!(without.projection().unwrap().gauge(), &[4]);
+        let depth = |p: [f64; 3]| r.row(2).dot(&nalgebra::Vector3::from(p).transpose());
+        assert!((depth(x[4]) - depth(mesh.positions[4])).abs() < 1e-12);
+        let e = x
+            .iter()
+            .zip(&y)
+            .flat_map(|(p, q)| (0..3).map(move |d| (p[d] - q[d]).abs()))
+            .fold(0.0, f64::max);
+        assert!(e < 1e-12, "{e}");
     }
 }
