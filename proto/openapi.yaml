@@ -233,6 +233,9 @@ paths:
               lse_roi:
                 summary: Laplacian surface editing inside a region of interest
                 value: {"template": "bar", "method": "lse", "roi": {"sphere": {"center": [0, 0, 0], "radius": 1000}}, "anchors": {"vertices": [0]}}
+              gradient:
+                summary: deformation gradients (the method sketch fitting uses by default), the bar's foot anchored
+                value: {"template": "bar", "method": "gradient", "anchors": {"box": {"min": [-1, -0.001, -1], "max": [1, 0.001, 1]}}}
       responses:
         "201":
           description: Opened. `Location` names the new session.
@@ -258,6 +261,14 @@ paths:
                 id: $response.body#/id
             PutHandles:
               operationId: putHandles
+              parameters:
+                id: $response.body#/id
+            AlignSession:
+              operationId: alignSession
+              parameters:
+                id: $response.body#/id
+            AddStrokes:
+              operationId: addStrokes
               parameters:
                 id: $response.body#/id
             DeleteSession:
@@ -419,9 +430,17 @@ paths:
       tags: ["sessions"]
       summary: Similarity alignment of the mesh to sketch correspondences
       description: |
-        Needs `correspondences` (at least 4 pairs). Not implemented yet in this
-        release: the server answers 501 (problem+json) after checking the
-        session; the body is the contract's.
+        Fits the similarity `p ↦ s R p + t` (weak-perspective pose, at least 4
+        `correspondences`) that brings the corresponded vertices onto their
+        sketch points in the view, and applies it to the session: the aligned
+        mesh becomes the rest pose that later fits, anchors, selectors and
+        handle targets refer to, stored handle targets move with it, and
+        repeated alignments compose (`SessionSummary.alignment`). The stored
+        sketch constraints are not changed. The answer is the negotiated mesh
+        with the alignment's figures (`alignment` in JSON, the
+        `Deformd-Alignment*` headers in every format). Refusals name the
+        field at fault (`/correspondences` for fewer than 4 pairs,
+        `/correspondences/1/vertex` for a vertex out of range, `/view`, ...).
       parameters:
         - $ref: "#/components/parameters/Format"
         - $ref: "#/components/parameters/IfMatch"
@@ -435,9 +454,12 @@ paths:
               four_pairs:
                 summary: four correspondences on one stroke drawn on the xz plane
                 value: {"view": {"type": "plane", "plane": "xz"}, "strokes": [{"points": [[0, 0], [1, 0], [1, 1], [0, 1]], "closed": true}], "correspondences": [{"stroke": 0, "point": [0, 0], "vertex": 0}, {"stroke": 0, "point": [1, 0], "vertex": 1}, {"stroke": 0, "point": [1, 1], "vertex": 2}, {"stroke": 0, "point": [0, 1], "vertex": 3}]}
+              corners_xy:
+                summary: "the outline of `bar` seen along -z, drawn 1.5 times larger, its four corners tied to non-coplanar corner vertices (the answer: scale 1.5, rms 0)"
+                value: {"view": {"type": "plane", "plane": "xy"}, "strokes": [{"points": [[-0.15, 0], [0.15, 0], [0.15, 1.5], [-0.15, 1.5]], "closed": true}], "correspondences": [{"stroke": 0, "point": [-0.15, 0], "vertex": 0}, {"stroke": 0, "point": [0.15, 0], "vertex": 1072}, {"stroke": 0, "point": [0.15, 1.5], "vertex": 661}, {"stroke": 0, "point": [-0.15, 1.5], "vertex": 560}]}
       responses:
         "200":
-          $ref: "#/components/responses/Mesh"
+          $ref: "#/components/responses/AlignedMesh"
         "400":
           $ref: "#/components/responses/BadRequest"
         "401":
@@ -446,6 +468,8 @@ paths:
           $ref: "#/components/responses/NotFound"
         "406":
           $ref: "#/components/responses/NotAcceptable"
+        "409":
+          $ref: "#/components/responses/SketchConflict"
         "412":
           $ref: "#/components/responses/PreconditionFailed"
         "413":
@@ -453,9 +477,7 @@ paths:
         "415":
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
-          $ref: "#/components/responses/UnprocessableContent"
-        "501":
-          $ref: "#/components/responses/NotImplemented"
+          $ref: "#/components/responses/SketchUnprocessable"
         "503":
           $ref: "#/components/responses/ServiceUnavailable"
   /v1/sessions/{id}/strokes:
@@ -466,9 +488,19 @@ paths:
       tags: ["sessions"]
       summary: Fit the mesh to sketch strokes
       description: |
-        Aligns (unless `align` is false) and fits the mesh to the strokes. Not
-        implemented yet in this release: the server answers 501 (problem+json)
-        after checking the session; the body is the contract's.
+        Aligns first (as `align` does) unless `align` is false, then replaces
+        the session's stroke constraints with these strokes and
+        correspondences and fits the mesh to them with `fit`. `PUT /handles`
+        and `/strokes` each replace only their own constraints; both hold in
+        the same solve. An empty `strokes` list clears the stroke
+        constraints. The answer is the negotiated mesh with the alignment's
+        and the fit's figures (`alignment` and `fit` in JSON, the
+        `Deformd-Alignment*` and `Deformd-Fit-*` headers in every format).
+        A new factorization that would not fit in the memory the other
+        sessions leave answers 503 (Retry-After); one larger than the whole
+        budget answers 413 (`factorization-too-large`). Refusals name the
+        field at fault (`/strokes/2/points/5`, `/correspondences/1/vertex`,
+        `/view`, ...).
       parameters:
         - $ref: "#/components/parameters/Format"
         - $ref: "#/components/parameters/IfMatch"
@@ -479,15 +511,27 @@ paths:
             schema:
               $ref: "#/components/schemas/SketchUpdate"
             examples:
+              bend:
+                summary: "the outline of `bar` seen along -z with its top pushed right: aligned on four corners, then fitted by deformation gradients (the defaults), Taubin smoothing"
+                value: {"view": {"type": "plane", "plane": "xy"}, "strokes": [{"points": [[-0.1, 0], [0.1, 0], [0.15, 0.5], [0.3, 1], [0.1, 1], [-0.05, 0.5]], "closed": true}], "smoothing": {"lambda": 0.5, "mu": -0.53, "iterations": 10}, "correspondences": [{"stroke": 0, "point": [-0.1, 0], "vertex": 0}, {"stroke": 0, "point": [0.1, 0], "vertex": 1072}, {"stroke": 0, "point": [0.3, 1], "vertex": 661}, {"stroke": 0, "point": [0.1, 1], "vertex": 560}]}
               outline:
-                summary: one open stroke on the xy plane, silhouette matched automatically
-                value: {"view": {"type": "plane", "plane": "xy"}, "strokes": [{"points": [[0, 0], [0.5, 1], [1, 2]], "closed": false}], "smoothing": {"lambda": 0.5, "iterations": 2}, "align": false, "fit": "gradient", "alpha": 0.2, "beta": 1.0, "auto_correspond": true}
+                summary: one open stroke along the right side of `bar` on the xy plane, no alignment, the silhouette matched automatically, the thesis' weights
+                value: {"view": {"type": "plane", "plane": "xy"}, "strokes": [{"points": [[0.1, 0], [0.11, 0.25], [0.13, 0.5], [0.16, 0.75], [0.2, 1]], "closed": false}], "smoothing": {"lambda": 0.5, "iterations": 2}, "align": false, "fit": "gradient", "alpha": 0.2, "beta": 1.0, "auto_correspond": true}
               camera:
-                summary: a stroke seen by an orthographic camera
-                value: {"view": {"type": "orthographic", "eye": [0, -5, 0], "target": [0, 0, 0], "up": [0, 0, 1]}, "strokes": [{"points": [[0, 0], [1, 1]]}], "fit": "arap"}
+                summary: "a stroke seen by an orthographic camera looking along -z at the middle of `bar` (u = x, v = y - 0.5), no alignment, Laplacian surface editing"
+                value: {"view": {"type": "orthographic", "eye": [0, 0.5, 5], "target": [0, 0.5, 0], "up": [0, 1, 0]}, "strokes": [{"points": [[0.1, -0.5], [0.1, 0], [0.2, 0.5]]}], "align": false, "fit": "lse"}
+              raw_arap:
+                summary: the top edge of `bar` seen along -x (yz plane) lifted at its far end, unsmoothed, fitted as-rigid-as-possible
+                value: {"view": {"type": "plane", "plane": "yz"}, "strokes": [{"points": [[1, 0.3], [0.5, 0.15], [0, 0.1]]}], "smoothing": {"iterations": 0}, "align": false, "fit": "arap", "auto_correspond": true}
+              align_only:
+                summary: "alignment only (`fit: none`): the corners of `bar`'s outline drawn 1.5 times larger; the strokes are stored"
+                value: {"view": {"type": "plane", "plane": "xy"}, "strokes": [{"points": [[-0.15, 0], [0.15, 0], [0.15, 1.5], [-0.15, 1.5]], "closed": true}], "correspondences": [{"stroke": 0, "point": [-0.15, 0], "vertex": 0}, {"stroke": 0, "point": [0.15, 0], "vertex": 1072}, {"stroke": 0, "point": [0.15, 1.5], "vertex": 661}, {"stroke": 0, "point": [-0.15, 1.5], "vertex": 560}], "fit": "none"}
+              clear:
+                summary: no strokes and no alignment (the stroke constraints are cleared)
+                value: {"strokes": [], "align": false}
       responses:
         "200":
-          $ref: "#/components/responses/Mesh"
+          $ref: "#/components/responses/FittedMesh"
         "400":
           $ref: "#/components/responses/BadRequest"
         "401":
@@ -496,6 +540,8 @@ paths:
           $ref: "#/components/responses/NotFound"
         "406":
           $ref: "#/components/responses/NotAcceptable"
+        "409":
+          $ref: "#/components/responses/SketchConflict"
         "412":
           $ref: "#/components/responses/PreconditionFailed"
         "413":
@@ -503,9 +549,7 @@ paths:
         "415":
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
-          $ref: "#/components/responses/UnprocessableContent"
-        "501":
-          $ref: "#/components/responses/NotImplemented"
+          $ref: "#/components/responses/SketchUnprocessable"
         "503":
           $ref: "#/components/responses/ServiceUnavailable"
 components:
@@ -597,6 +641,43 @@ components:
       schema:
         type: integer
         minimum: 0
+    Alignment:
+      description: 'The similarity this request applied (`alignment.matrix` of the JSON answer): 16 numbers of a column-major 4x4 matrix, separated by `,` without spaces. Only when the request computed an alignment (not with `align: false`).'
+      schema:
+        type: array
+        items:
+          type: number
+        minItems: 16
+        maxItems: 16
+    AlignmentScale:
+      description: 'Its scale `s` (`alignment.scale`). Only with `Deformd-Alignment`.'
+      schema:
+        type: number
+        exclusiveMinimum: 0
+    AlignmentRms:
+      description: 'Root mean square distance, in sketch units, of the aligned corresponded vertices from their sketch points (`alignment.rms`). Only with `Deformd-Alignment`.'
+      schema:
+        type: number
+        minimum: 0
+    AlignmentCoplanar:
+      description: '`true` when the corresponded vertices are (nearly) coplanar, so the pose is ambiguous (`alignment.coplanar`). Only with `Deformd-Alignment`.'
+      schema:
+        type: boolean
+    FitRms:
+      description: 'Root mean square distance, in sketch units, of the stroke samples from the outline of the answer projected in the view (`fit.rms`). On every `/strokes` answer.'
+      schema:
+        type: number
+        minimum: 0
+    FitMatched:
+      description: 'How many vertices the sketch constrained (`fit.matched`). On every `/strokes` answer.'
+      schema:
+        type: integer
+        minimum: 0
+    FitRounds:
+      description: 'Correspond-and-deform rounds (`fit.rounds`; 1 without `auto_correspond`). On every `/strokes` answer.'
+      schema:
+        type: integer
+        minimum: 1
   responses:
     Mesh:
       description: |
@@ -620,6 +701,73 @@ components:
         application/json:
           schema:
             $ref: "#/components/schemas/MeshJson"
+    AlignedMesh:
+      description: |
+        The aligned mesh, negotiated like `Mesh`. The JSON answer adds
+        `alignment`; every format carries the `Deformd-Alignment*` headers when
+        an alignment was computed.
+      headers:
+        ETag:
+          $ref: "#/components/headers/ETag"
+        Deformd-Revision:
+          $ref: "#/components/headers/Revision"
+        Server-Timing:
+          $ref: "#/components/headers/ServerTiming"
+        Deformd-Alignment:
+          $ref: "#/components/headers/Alignment"
+        Deformd-Alignment-Scale:
+          $ref: "#/components/headers/AlignmentScale"
+        Deformd-Alignment-Rms:
+          $ref: "#/components/headers/AlignmentRms"
+        Deformd-Alignment-Coplanar:
+          $ref: "#/components/headers/AlignmentCoplanar"
+      content:
+        model/gltf-binary:
+          schema:
+            $ref: "#/components/schemas/BinaryMesh"
+        model/gltf+json:
+          schema:
+            $ref: "#/components/schemas/GltfDocument"
+        application/json:
+          schema:
+            $ref: "#/components/schemas/AlignMeshJson"
+    FittedMesh:
+      description: |
+        The aligned and fitted mesh, negotiated like `Mesh`. The JSON answer
+        adds `alignment` and `fit`; every format carries the
+        `Deformd-Alignment*` headers when an alignment was computed and the
+        `Deformd-Fit-*` headers always.
+      headers:
+        ETag:
+          $ref: "#/components/headers/ETag"
+        Deformd-Revision:
+          $ref: "#/components/headers/Revision"
+        Server-Timing:
+          $ref: "#/components/headers/ServerTiming"
+        Deformd-Alignment:
+          $ref: "#/components/headers/Alignment"
+        Deformd-Alignment-Scale:
+          $ref: "#/components/headers/AlignmentScale"
+        Deformd-Alignment-Rms:
+          $ref: "#/components/headers/AlignmentRms"
+        Deformd-Alignment-Coplanar:
+          $ref: "#/components/headers/AlignmentCoplanar"
+        Deformd-Fit-Rms:
+          $ref: "#/components/headers/FitRms"
+        Deformd-Fit-Matched:
+          $ref: "#/components/headers/FitMatched"
+        Deformd-Fit-Rounds:
+          $ref: "#/components/headers/FitRounds"
+      content:
+        model/gltf-binary:
+          schema:
+            $ref: "#/components/schemas/BinaryMesh"
+        model/gltf+json:
+          schema:
+            $ref: "#/components/schemas/GltfDocument"
+        application/json:
+          schema:
+            $ref: "#/components/schemas/StrokesMeshJson"
     TemplateMesh:
       description: The template at rest, negotiated like a session's mesh.
       headers:
@@ -683,7 +831,7 @@ components:
           schema:
             $ref: "#/components/schemas/Problem"
     PayloadTooLarge:
-      description: The body, or the mesh in it, is over the configured limits.
+      description: The body, the mesh in it, or the factorization the request needs (`factorization-too-large`) is over the configured limits.
       content:
         application/problem+json:
           schema:
@@ -696,6 +844,18 @@ components:
             $ref: "#/components/schemas/Problem"
     UnprocessableContent:
       description: Valid JSON but an invalid request (empty selection, index out of range, unknown field, non-finite numbers, degenerate geometry). `field` or `index` says where.
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/Problem"
+    SketchUnprocessable:
+      description: 'Valid JSON but an invalid sketch. `field` always names the JSON pointer at fault: `/correspondences` for fewer than 4 pairs with `align` (`too-few-correspondences`), `/correspondences/1/vertex` for a vertex out of range, `/correspondences/0/stroke` for a stroke that does not exist, `/strokes/2/points/5` for a bad point, `/strokes/2/points` for a stroke of zero length, `/view` for a view without a frame, `/smoothing/mu` or `/alpha` for a bad option, and so on.'
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/FieldProblem"
+    SketchConflict:
+      description: 'The sketch conflicts with the session''s state, for instance a correspondence on a vertex the session holds fixed (an anchor, or a vertex outside the roi); `field` names what is at fault.'
       content:
         application/problem+json:
           schema:
@@ -714,12 +874,6 @@ components:
       headers:
         Retry-After:
           $ref: "#/components/headers/RetryAfter"
-      content:
-        application/problem+json:
-          schema:
-            $ref: "#/components/schemas/Problem"
-    NotImplemented:
-      description: The operation is part of the contract but not in this release.
       content:
         application/problem+json:
           schema:
@@ -744,6 +898,13 @@ components:
         type: number
       minItems: 2
       maxItems: 2
+    Matrix4:
+      description: a 4x4 matrix as 16 numbers in column-major order (the translation is the last four, `[tx, ty, tz, 1]` for an affine map)
+      type: array
+      items:
+        type: number
+      minItems: 16
+      maxItems: 16
     Bbox:
       type: object
       required: ["min", "max"]
@@ -948,11 +1109,7 @@ components:
           $ref: "#/components/schemas/Vec3"
         transform:
           description: a column-major 4x4 matrix applied to the rest positions
-          type: array
-          items:
-            type: number
-          minItems: 16
-          maxItems: 16
+          $ref: "#/components/schemas/Matrix4"
         positions:
           description: absolute targets, one per selected vertex, in selection order
           type: array
@@ -984,7 +1141,7 @@ components:
           enum: ["translation", "transform", "positions"]
     SessionSummary:
       type: object
-      required: ["id", "template", "method", "weights", "vertices", "faces", "revision", "handles", "anchors", "created_at", "updated_at"]
+      required: ["id", "template", "method", "weights", "vertices", "faces", "revision", "handles", "anchors", "alignment", "strokes", "correspondences", "created_at", "updated_at"]
       properties:
         id:
           type: string
@@ -1009,6 +1166,17 @@ components:
             $ref: "#/components/schemas/HandleSummary"
         anchors:
           description: how many vertices are anchored
+          type: integer
+          minimum: 0
+        alignment:
+          description: "the session's accumulated similarity: every alignment so far, composed, applied to the template's rest positions to give the session's rest pose; the identity at creation"
+          $ref: "#/components/schemas/Matrix4"
+        strokes:
+          description: how many strokes the session keeps as constraints (those of the last `/strokes`); 0 at creation
+          type: integer
+          minimum: 0
+        correspondences:
+          description: how many correspondences the session keeps as constraints (those of the last `/strokes`); 0 at creation
           type: integer
           minimum: 0
         created_at:
@@ -1052,12 +1220,77 @@ components:
           additionalProperties:
             type: number
             minimum: 0
+    AlignMeshJson:
+      description: The JSON answer of `/align`.
+      allOf:
+        - $ref: "#/components/schemas/MeshJson"
+        - type: object
+          required: ["alignment"]
+          properties:
+            alignment:
+              description: what this request's alignment found; null when it computed none (`align` false)
+              anyOf:
+                - $ref: "#/components/schemas/Alignment"
+                - type: "null"
+    StrokesMeshJson:
+      description: The JSON answer of `/strokes`.
+      allOf:
+        - $ref: "#/components/schemas/AlignMeshJson"
+        - type: object
+          required: ["fit"]
+          properties:
+            fit:
+              $ref: "#/components/schemas/FitReport"
+    Alignment:
+      description: "A similarity alignment (docs/algorithms.md §6.4: the weak-perspective pose `x' = s P R_c X + τ` of the corresponded vertices), as the world-space map `p ↦ s R p + t` applied to the session's rest pose."
+      type: object
+      required: ["matrix", "scale", "rms", "coplanar"]
+      properties:
+        matrix:
+          description: "`s R` and `t` as a column-major 4x4 matrix; the depth part of `t`, invisible in the sketch, keeps the mesh's centroid at its depth"
+          $ref: "#/components/schemas/Matrix4"
+        scale:
+          description: the scale `s`
+          type: number
+          exclusiveMinimum: 0
+        rms:
+          description: root mean square distance, in sketch units, of the aligned corresponded vertices (projected in the view) from their sketch points (snapped to their strokes)
+          type: number
+          minimum: 0
+        coplanar:
+          description: the corresponded vertices are (nearly) coplanar, so the pose is ambiguous; the fit then started from the template as it was
+          type: boolean
+    FitReport:
+      description: How the mesh was fitted to the strokes.
+      type: object
+      required: ["method", "rms", "matched", "rounds"]
+      properties:
+        method:
+          $ref: "#/components/schemas/Fit"
+        rms:
+          description: root mean square distance, in sketch units, of the stroke samples from the outline of the answer projected in the view; 0 without strokes
+          type: number
+          minimum: 0
+        matched:
+          description: how many vertices the sketch constrained (correspondences and matched outline vertices)
+          type: integer
+          minimum: 0
+        rounds:
+          description: correspond-and-deform rounds (docs/algorithms.md §11.3); 1 without `auto_correspond`
+          type: integer
+          minimum: 1
+    Fit:
+      description: "how the aligned mesh is fitted to the strokes: `gradient` deformation gradients (the sketch-fitting thesis, docs/algorithms.md §5), `lse` Laplacian surface editing (§3), `arap` as-rigid-as-possible (§4), each with the sketch's projection constraints (§8); `none` aligns only"
+      type: string
+      enum: ["gradient", "lse", "arap", "none"]
     View:
       description: "the sketch plane: u, v are the plane's two axes in that order (plane) or right and up (orthographic)"
+      default: {"type": "plane", "plane": "xz"}
       oneOf:
         - $ref: "#/components/schemas/PlaneView"
         - $ref: "#/components/schemas/OrthographicView"
     PlaneView:
+      description: "drawn on a coordinate plane: `xz` has u = x, v = z, looking along +y (the sketch-fitting thesis' view, the default); `xy` has u = x, v = y, looking along -z; `yz` has u = y, v = z, looking along -x"
       type: object
       required: ["type", "plane"]
       additionalProperties: false
@@ -1068,6 +1301,7 @@ components:
           type: string
           enum: ["xz", "xy", "yz"]
     OrthographicView:
+      description: "an orthographic camera looking from `eye` to `target`, `up` the upward hint: u to the right, v up, in world units, with the sketch origin at `target`; a view without a frame (`eye` = `target`, or `up` parallel to the view direction) is refused (`/view`)"
       type: object
       required: ["type", "eye", "target", "up"]
       additionalProperties: false
@@ -1081,35 +1315,61 @@ components:
         up:
           $ref: "#/components/schemas/Vec3"
     Stroke:
+      description: "One stroke as drawn (docs/algorithms.md §7): resampled by arc length, smoothed, then given outward normals by the counter-clockwise convention."
       type: object
       required: ["points"]
       additionalProperties: false
       properties:
         points:
+          description: "[u, v] pairs in sketch coordinates, v up (a front end with y-down screen coordinates flips y before sending); a stroke of zero length is refused (422, `/strokes/i/points`)"
           type: array
           items:
             $ref: "#/components/schemas/Vec2"
-          minItems: 1
+          minItems: 2
         closed:
+          description: the last point joins the first
           type: boolean
           default: false
     Correspondence:
+      description: A sketch point tied to a template vertex.
       type: object
       required: ["stroke", "point", "vertex"]
       additionalProperties: false
       properties:
         stroke:
-          description: index into `strokes`
+          description: index into `strokes` (one that does not exist is refused, `/correspondences/k/stroke`)
           type: integer
           minimum: 0
         point:
-          description: snapped to the nearest point on that stroke
+          description: "[u, v], snapped to the nearest point on that stroke"
           $ref: "#/components/schemas/Vec2"
         vertex:
-          description: solver vertex index
+          description: solver vertex index (out of range is refused, `/correspondences/k/vertex`)
           type: integer
           minimum: 0
+    Smoothing:
+      description: "Stroke smoothing (thesis eq. 3.1, docs/algorithms.md §7 step 3): `iterations` passes of weight `lambda`; with `mu`, each pass is followed by one of weight `mu` (Taubin's non-shrinking λ|μ smoothing). A field left out keeps its default; the whole object left out is light smoothing (`lambda` 0.5, 2 passes)."
+      type: object
+      additionalProperties: false
+      properties:
+        lambda:
+          type: number
+          minimum: 0
+          maximum: 1
+          default: 0.5
+        iterations:
+          description: passes; 0 is no smoothing
+          type: integer
+          minimum: 0
+          maximum: 1000
+          default: 2
+        mu:
+          description: "Taubin's μ (an extension of the contract): negative, with lambda < -mu <= 1 (for instance lambda 0.5, mu -0.53); otherwise refused (`/smoothing/mu`)"
+          type: number
+          exclusiveMaximum: 0
+          minimum: -1
     SketchUpdate:
+      description: "The body of `/align` and `/strokes`. With `align` (the default), at least 4 `correspondences` are required (else 422 `too-few-correspondences`, field `/correspondences`)."
       type: object
       required: ["strokes"]
       additionalProperties: false
@@ -1117,40 +1377,49 @@ components:
         view:
           $ref: "#/components/schemas/View"
         strokes:
+          description: the strokes; on `/strokes` they replace the session's stroke constraints (`[]` clears them)
           type: array
           items:
             $ref: "#/components/schemas/Stroke"
         smoothing:
-          type: object
-          additionalProperties: false
-          properties:
-            lambda:
-              type: number
-            iterations:
-              type: integer
-              minimum: 0
+          $ref: "#/components/schemas/Smoothing"
         correspondences:
           type: array
           items:
             $ref: "#/components/schemas/Correspondence"
+          default: []
         align:
           description: similarity alignment first (needs at least 4 correspondences)
           type: boolean
           default: true
         fit:
-          type: string
-          enum: ["gradient", "lse", "arap", "none"]
+          $ref: "#/components/schemas/Fit"
           default: gradient
         alpha:
-          description: shape weight (thesis 0.2)
+          description: "shape weight α (thesis eq. 4.4; only β / α matters)"
           type: number
+          exclusiveMinimum: 0
+          default: 0.2
         beta:
-          description: position weight (thesis 1.0)
+          description: "position weight β (thesis eq. 4.4)"
           type: number
+          exclusiveMinimum: 0
+          default: 1.0
         auto_correspond:
-          description: match the template silhouette to the strokes
+          description: match the template's silhouette to the strokes (docs/algorithms.md §11), in correspond-and-deform rounds
           type: boolean
           default: false
+      anyOf:
+        - description: no alignment
+          required: ["align"]
+          properties:
+            align:
+              const: false
+        - description: an alignment, from at least 4 correspondences
+          required: ["correspondences"]
+          properties:
+            correspondences:
+              minItems: 4
     Problem:
       description: RFC 9457 problem details.
       type: object
@@ -1175,3 +1444,8 @@ components:
           type: integer
         instance:
           type: string
+    FieldProblem:
+      description: A problem that names the request field at fault.
+      allOf:
+        - $ref: "#/components/schemas/Problem"
+        - required: ["field"]
