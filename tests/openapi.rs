@@ -13,8 +13,16 @@
 //!   no-route answer, not 405), methods outside the spec are not, every
 //!   request-body example is accepted against the built-in `bar` template, an
 //!   unknown field is rejected where the spec says
-//!   `additionalProperties: false`, and the answers validate against the
-//!   spec's response schemas (formats such as `date-time` included).
+//!   `additionalProperties: false` (a 422 naming the field), and the answers
+//!   and their headers validate against the spec's response schemas (formats
+//!   such as `date-time` included);
+//! - sketches (`/align`, `/strokes`), live: each example on a fresh `bar`
+//!   session is answered with its figures (`alignment`, `fit`) in the JSON
+//!   body and the same in the `Deformd-Alignment*` / `Deformd-Fit-*`
+//!   headers, in JSON and GLB alike; the `/align` example `corners_xy` has its
+//!   known answer (scale 1.5, rms 0); the session summary takes the
+//!   alignment and the stored sketch; every refusal is a 422 naming its
+//!   field, and a stale `If-Match` a 412.
 
 mod common;
 
@@ -240,6 +248,9 @@ fn validator_rejects_what_the_contract_rejects() {
             "{bad} should be invalid"
         );
     }
+    assert!(spec
+        .errors(create, &json!({"template": "bar", "method": "gradient"}))
+        .is_empty());
     let update = "/components/schemas/HandlesUpdate";
     assert!(spec
         .errors(update, &json!({"handles": [], "weight": null}))
@@ -250,6 +261,7 @@ fn validator_rejects_what_the_contract_rejects() {
     assert!(!spec
         .errors(update, &json!({"handles": [], "weight": "1"}))
         .is_empty());
+    sketch_schemas_reject_what_the_parser_rejects(&spec);
     // The strict dialect refuses a misspelt keyword, at any depth.
     let strict = spec.validator_for(&json!({ "$ref": STRICT_URI }));
     assert!(strict.is_valid(&json!({"type": "object", "properties": {"a": {"minimum": 0}}})));
@@ -263,6 +275,111 @@ fn validator_rejects_what_the_contract_rejects() {
     let dt = spec.validator_for(&json!({"type": "string", "format": "date-time"}));
     assert!(dt.is_valid(&json!("2026-01-02T03:04:05Z")));
     assert!(!dt.is_valid(&json!("yesterday")));
+}
+
+/// `SketchUpdate` and the sketch answers: what the body parser refuses for
+/// want of a mesh (ranges, the 4 correspondences an alignment needs) the
+/// schema refuses too, and the answers must carry their figures.
+fn sketch_schemas_reject_what_the_parser_rejects(spec: &Spec) {
+    let sketch = "/components/schemas/SketchUpdate";
+    let line = json!([{"points": [[0, 0], [1, 0]]}]);
+    let pairs: Vec<Value> = (0..4)
+        .map(|k| json!({"stroke": 0, "point": [k, 0], "vertex": k}))
+        .collect();
+    let three = json!(pairs[..3]);
+    for ok in [
+        json!({"strokes": line, "align": false}),
+        json!({"strokes": line, "correspondences": pairs}),
+        json!({"strokes": line, "correspondences": pairs, "align": true, "fit": "none"}),
+        json!({"strokes": [], "align": false, "smoothing": {"lambda": 0.5, "mu": -0.53, "iterations": 1000}}),
+        json!({"strokes": line, "align": false, "smoothing": {"iterations": 0}, "alpha": 1e-3, "beta": 5}),
+        json!({"strokes": line, "align": false, "view": {"type": "orthographic", "eye": [0, 0, 5], "target": [0, 0, 0], "up": [0, 1, 0]}}),
+    ] {
+        assert_eq!(spec.errors(sketch, &ok), Vec::<String>::new(), "{ok}");
+    }
+    for bad in [
+        // An alignment (the default) needs 4 correspondences.
+        json!({"strokes": line}),
+        json!({"strokes": line, "correspondences": three}),
+        json!({"strokes": line, "correspondences": three, "align": true}),
+        json!({"align": false}),
+        json!({"strokes": [{"points": [[0, 0]]}], "align": false}),
+        json!({"strokes": [{"points": [[0, 0], [1, 0, 2]]}], "align": false}),
+        json!({"strokes": line, "align": false, "smoothing": {"lambda": 1.5}}),
+        json!({"strokes": line, "align": false, "smoothing": {"iterations": 1001}}),
+        json!({"strokes": line, "align": false, "smoothing": {"mu": 0.2}}),
+        json!({"strokes": line, "align": false, "smoothing": {"mu": -1.5}}),
+        json!({"strokes": line, "align": false, "alpha": 0}),
+        json!({"strokes": line, "align": false, "beta": -1}),
+        json!({"strokes": line, "align": false, "fit": "poisson"}),
+        json!({"strokes": line, "align": false, "view": {"type": "plane", "plane": "xw"}}),
+        json!({"strokes": line, "align": false, "colour": 1}),
+        json!({"strokes": line, "align": "no"}),
+    ] {
+        assert!(
+            !spec.errors(sketch, &bad).is_empty(),
+            "{bad} should be invalid"
+        );
+    }
+
+    let mesh = json!({"session": "s", "revision": 1, "refactorized": false,
+        "positions": [[0, 0, 0]], "energy": null, "max_constraint_error": 0,
+        "iterations": 1, "timings_ms": {"solve": 0.5}});
+    let with = |extra: Value| {
+        let mut m = mesh.clone();
+        for (k, v) in extra.as_object().into_iter().flatten() {
+            m[k] = v.clone();
+        }
+        m
+    };
+    let identity = json!([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
+    let alignment = json!({"matrix": identity, "scale": 1.0, "rms": 0.0, "coplanar": false});
+    let fit = json!({"method": "gradient", "rms": 0.01, "matched": 12, "rounds": 1});
+    let aligned = "/components/schemas/AlignMeshJson";
+    let fitted = "/components/schemas/StrokesMeshJson";
+    for (schema, ok) in [
+        (aligned, with(json!({"alignment": alignment}))),
+        (aligned, with(json!({"alignment": null}))),
+        (fitted, with(json!({"alignment": alignment, "fit": fit}))),
+        (fitted, with(json!({"alignment": null, "fit": fit}))),
+    ] {
+        assert_eq!(spec.errors(schema, &ok), Vec::<String>::new(), "{ok}");
+    }
+    let mut fifteen = alignment.clone();
+    fifteen["matrix"] = json!(identity.as_array().map(|m| m[..15].to_vec()));
+    let mut zero_rounds = fit.clone();
+    zero_rounds["rounds"] = json!(0);
+    for (schema, bad) in [
+        (aligned, mesh.clone()),
+        (aligned, with(json!({"alignment": fifteen}))),
+        (
+            aligned,
+            with(
+                json!({"alignment": {"matrix": identity, "scale": 0, "rms": 0, "coplanar": false}}),
+            ),
+        ),
+        (fitted, with(json!({"alignment": alignment}))),
+        (fitted, with(json!({"alignment": null, "fit": zero_rounds}))),
+        (
+            fitted,
+            with(
+                json!({"alignment": null, "fit": {"method": "poisson", "rms": 0, "matched": 0, "rounds": 1}}),
+            ),
+        ),
+    ] {
+        assert!(
+            !spec.errors(schema, &bad).is_empty(),
+            "{bad} should not be a {schema}"
+        );
+    }
+    // A sketch refusal names its field.
+    let refusal =
+        "/components/responses/SketchUnprocessable/content/application~1problem+json/schema";
+    let problem = json!({"type": "urn:x:too-few-correspondences", "title": "t", "status": 422});
+    assert!(!spec.errors(refusal, &problem).is_empty());
+    let mut named = problem.clone();
+    named["field"] = json!("/correspondences");
+    assert!(spec.errors(refusal, &named).is_empty());
 }
 
 // ---------------------------------------------------------------------------
@@ -671,8 +788,9 @@ fn media_type(content_type: &str) -> String {
 }
 
 /// Checks an answer against the operation's documented responses: the status is
-/// documented, the media type is one of its content types, and a JSON body
-/// validates against its schema. Returns the problems found.
+/// documented, every documented header it carries holds a value of the
+/// header's schema, the media type is one of its content types, and a JSON
+/// body validates against its schema. Returns the problems found.
 fn conformance(spec: &Spec, op: &Op, what: &str, a: &Answer) -> Vec<String> {
     if op.op["responses"].get(a.status.to_string()).is_none() {
         return vec![format!(
@@ -682,41 +800,89 @@ fn conformance(spec: &Spec, op: &Op, what: &str, a: &Answer) -> Vec<String> {
         )];
     }
     let resp = spec.deref(&format!("{}/responses/{}", op.pointer, a.status));
+    let mut problems = header_problems(spec, &resp, what, a);
     let Some(content) = spec.at(&resp)["content"].as_object() else {
         if !a.body.is_empty() {
-            return vec![format!(
+            problems.push(format!(
                 "{what}: {} should have no body, got {}",
                 a.status,
                 a.text()
-            )];
+            ));
         }
-        return vec![];
+        return problems;
     };
     let mt = media_type(&a.content_type);
     if !content.contains_key(&mt) {
-        return vec![format!(
+        problems.push(format!(
             "{what}: {} answered `{}`, documented: {:?}",
             a.status,
             a.content_type,
             content.keys().collect::<Vec<_>>()
-        )];
+        ));
+        return problems;
     }
     if mt.ends_with("json") {
         let body: Value = match serde_json::from_slice(&a.body) {
             Ok(v) => v,
-            Err(e) => return vec![format!("{what}: body is not JSON ({e}): {}", a.text())],
+            Err(e) => {
+                problems.push(format!("{what}: body is not JSON ({e}): {}", a.text()));
+                return problems;
+            }
         };
         let schema = format!("{resp}/content/{}/schema", token(&mt));
-        return spec
-            .errors(&schema, &body)
-            .into_iter()
-            .map(|e| format!("{what}: {} body {e}", a.status))
-            .collect();
+        problems.extend(
+            spec.errors(&schema, &body)
+                .into_iter()
+                .map(|e| format!("{what}: {} body {e}", a.status)),
+        );
+    } else if mt == "model/gltf-binary" && !a.body.starts_with(b"glTF") {
+        problems.push(format!("{what}: GLB body does not start with `glTF`"));
     }
-    if mt == "model/gltf-binary" && !a.body.starts_with(b"glTF") {
-        return vec![format!("{what}: GLB body does not start with `glTF`")];
+    problems
+}
+
+/// The documented headers of the response at `resp` that the answer carries,
+/// each read the way OpenAPI 3.1 serializes a header (`simple` style: an
+/// array is its items separated by `,`) and validated against its schema.
+fn header_problems(spec: &Spec, resp: &str, what: &str, a: &Answer) -> Vec<String> {
+    let mut problems = Vec::new();
+    for (name, _) in spec.at(resp)["headers"].as_object().into_iter().flatten() {
+        let Some(raw) = a.headers.get(name.to_ascii_lowercase()) else {
+            continue;
+        };
+        let Ok(text) = raw.to_str() else {
+            problems.push(format!("{what}: header {name} is not visible ASCII"));
+            continue;
+        };
+        let header = spec.deref(&format!("{resp}/headers/{}", token(name)));
+        let schema = format!("{header}/schema");
+        let kind = spec.at(&spec.deref(&schema))["type"].clone();
+        let item_kind = spec.at(&spec.deref(&schema))["items"]["type"].clone();
+        let value = match kind.as_str() {
+            Some("array") => {
+                Value::Array(text.split(',').map(|t| wire_value(&item_kind, t)).collect())
+            }
+            _ => wire_value(&kind, text),
+        };
+        problems.extend(
+            spec.errors(&schema, &value)
+                .into_iter()
+                .map(|e| format!("{what}: header {name}: {text:?} {e}")),
+        );
     }
-    vec![]
+    problems
+}
+
+/// One header value (or array item) of JSON type `kind`: numbers and booleans
+/// are parsed, as JSON, and left as a string when they do not parse (which
+/// the schema then refuses).
+fn wire_value(kind: &Value, text: &str) -> Value {
+    match kind.as_str() {
+        Some("number" | "integer" | "boolean") => {
+            serde_json::from_str::<Value>(text).unwrap_or_else(|_| Value::String(text.to_owned()))
+        }
+        _ => Value::String(text.to_owned()),
+    }
 }
 
 fn op_by_id(spec: &Spec, id: &str) -> Op {
@@ -748,6 +914,177 @@ async fn bar_session(server: &Server) -> (String, Value) {
     let v = created.json();
     let id = v["id"].as_str().expect("session id").to_owned();
     (id, v["revision"].clone())
+}
+
+/// Whether `op_id` is one of the two sketch operations (`/align`, `/strokes`).
+fn is_sketch(op_id: &str) -> bool {
+    op_id == "alignSession" || op_id == "addStrokes"
+}
+
+/// The request-body example `name` of `op_id`.
+fn example(spec: &Spec, op_id: &str, name: &str) -> Value {
+    request_examples(spec)
+        .into_iter()
+        .find(|x| x.op_id == op_id && x.name == name)
+        .map(|x| x.value)
+        .unwrap_or_else(|| panic!("{op_id} has no example `{name}`"))
+}
+
+/// The headers that carry a sketch answer's `alignment` (in this order:
+/// matrix, scale, rms, coplanar) and its `fit` (rms, matched, rounds).
+const ALIGNMENT_HEADERS: [&str; 4] = [
+    "deformd-alignment",
+    "deformd-alignment-scale",
+    "deformd-alignment-rms",
+    "deformd-alignment-coplanar",
+];
+const FIT_HEADERS: [&str; 3] = [
+    "deformd-fit-rms",
+    "deformd-fit-matched",
+    "deformd-fit-rounds",
+];
+
+/// The figures of a sketch answer's headers, as the `alignment` and `fit` of
+/// its JSON answer would hold them (`null` for a group that is absent; `fit`
+/// without its `method`, which no header carries), or what does not parse.
+fn header_figures(a: &Answer) -> Result<(Value, Value), String> {
+    let get = |name: &str| -> Option<&str> { a.headers.get(name).and_then(|v| v.to_str().ok()) };
+    let number = |name: &str| -> Result<Value, String> {
+        let text = get(name).unwrap_or_default();
+        match text.parse::<f64>() {
+            Ok(x) if x.is_finite() => Ok(json!(x)),
+            _ => Err(format!("{name}: {text:?} is not a finite number")),
+        }
+    };
+    let count = |name: &str| -> Result<Value, String> {
+        let text = get(name).unwrap_or_default();
+        text.parse::<u64>()
+            .map(|n| json!(n))
+            .map_err(|_| format!("{name}: {text:?} is not a non-negative integer"))
+    };
+    let group = |names: &[&str]| -> Result<bool, String> {
+        let present: Vec<&str> = names.iter().copied().filter(|n| get(n).is_some()).collect();
+        match present.len() {
+            0 => Ok(false),
+            n if n == names.len() => Ok(true),
+            _ => Err(format!("only {present:?} of {names:?}")),
+        }
+    };
+    let alignment = if group(&ALIGNMENT_HEADERS)? {
+        let text = get(ALIGNMENT_HEADERS[0]).unwrap_or_default();
+        let matrix = text
+            .split(',')
+            .map(|t| t.parse::<f64>().ok().filter(|x| x.is_finite()))
+            .collect::<Option<Vec<f64>>>()
+            .filter(|m| m.len() == 16)
+            .ok_or_else(|| format!("{}: {text:?} is not 16 numbers", ALIGNMENT_HEADERS[0]))?;
+        let coplanar = match get(ALIGNMENT_HEADERS[3]) {
+            Some("true") => true,
+            Some("false") => false,
+            other => return Err(format!("{}: {other:?}", ALIGNMENT_HEADERS[3])),
+        };
+        json!({
+            "matrix": matrix,
+            "scale": number(ALIGNMENT_HEADERS[1])?,
+            "rms": number(ALIGNMENT_HEADERS[2])?,
+            "coplanar": coplanar,
+        })
+    } else {
+        Value::Null
+    };
+    let fit = if group(&FIT_HEADERS)? {
+        json!({
+            "rms": number(FIT_HEADERS[0])?,
+            "matched": count(FIT_HEADERS[1])?,
+            "rounds": count(FIT_HEADERS[2])?,
+        })
+    } else {
+        Value::Null
+    };
+    Ok((alignment, fit))
+}
+
+/// Whether `b` holds every figure of `a` (numbers to 1e-9, relative), that
+/// is: a header's figures are the JSON answer's, or two answers' agree.
+fn same_figures(a: &Value, b: &Value) -> bool {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+            );
+            (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1.0)
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(x, y)| same_figures(x, y))
+        }
+        (Value::Object(x), Value::Object(y)) => x
+            .iter()
+            .all(|(k, v)| y.get(k).is_some_and(|w| same_figures(v, w))),
+        _ => a == b,
+    }
+}
+
+/// Problems of a 200 answer to the sketch `request` sent to `op_id`: it
+/// carries the alignment's figures exactly when the request aligns, the
+/// fit's exactly on `/strokes`, and (for a JSON answer) its headers say what
+/// its body says.
+fn sketch_answer_problems(what: &str, op_id: &str, request: &Value, a: &Answer) -> Vec<String> {
+    let (alignment, fit) = match header_figures(a) {
+        Ok(f) => f,
+        Err(e) => return vec![format!("{what}: sketch headers: {e}")],
+    };
+    let mut problems = Vec::new();
+    let aligns = request["align"] != json!(false);
+    if alignment.is_null() == aligns {
+        problems.push(format!(
+            "{what}: Deformd-Alignment headers {} (the request {} align)",
+            if aligns { "missing" } else { "present" },
+            if aligns { "does" } else { "does not" }
+        ));
+    }
+    let fits = op_id == "addStrokes";
+    if fit.is_null() == fits {
+        problems.push(format!(
+            "{what}: Deformd-Fit-* headers {}",
+            if fits { "missing" } else { "present on /align" }
+        ));
+    }
+    if media_type(&a.content_type) != "application/json" {
+        return problems;
+    }
+    let body = a.json();
+    if alignment.is_null() != body["alignment"].is_null()
+        || !same_figures(&alignment, &body["alignment"])
+    {
+        problems.push(format!(
+            "{what}: headers say alignment {alignment}, the body {}",
+            body["alignment"]
+        ));
+    }
+    if fits {
+        if !same_figures(&fit, &body["fit"]) {
+            problems.push(format!(
+                "{what}: headers say fit {fit}, the body {}",
+                body["fit"]
+            ));
+        }
+        let method = request.get("fit").cloned().unwrap_or(json!("gradient"));
+        if body["fit"]["method"] != method {
+            problems.push(format!(
+                "{what}: fit.method {} for a request with fit {method}",
+                body["fit"]["method"]
+            ));
+        }
+        let rounds_one = request["auto_correspond"] != json!(true);
+        if rounds_one && body["fit"]["rounds"] != json!(1) {
+            problems.push(format!(
+                "{what}: {} rounds without auto_correspond",
+                body["fit"]["rounds"]
+            ));
+        }
+    }
+    problems
 }
 
 #[tokio::test]
@@ -809,7 +1146,10 @@ async fn request_examples_are_accepted_by_the_server() {
     let spec = spec();
     let server = Server::start().await;
     let mut problems = Vec::new();
-    // A session on `bar` that the handle and sketch examples are sent to.
+    // A session on `bar` that the handle examples are sent to, one after the
+    // other; each sketch example gets a session of its own, so that it is
+    // a request on `bar` as the template is, not on what an earlier example
+    // made of it.
     let (session, _) = bar_session(&server).await;
 
     for x in request_examples(&spec) {
@@ -819,12 +1159,12 @@ async fn request_examples_are_accepted_by_the_server() {
             Value::String(s) => s.clone().into_bytes(),
             v => serde_json::to_vec(v).unwrap_or_default(),
         };
+        let sketch = is_sketch(&x.op_id);
         let path = match x.op_id.as_str() {
             "uploadTemplate" => format!("/v1/templates?name=example-{}", x.name),
             "createSession" => "/v1/sessions".to_owned(),
             "putHandles" => format!("/v1/sessions/{session}/handles"),
-            "alignSession" => format!("/v1/sessions/{session}/align"),
-            "addStrokes" => format!("/v1/sessions/{session}/strokes"),
+            _ if sketch => op.path.replace("{id}", &bar_session(&server).await.0),
             other => panic!("no request is known for the examples of {other}"),
         };
         let headers = [
@@ -832,12 +1172,14 @@ async fn request_examples_are_accepted_by_the_server() {
             ("accept", "application/json"),
         ];
         let a = server.send(&op.method, &path, &headers, Some(body)).await;
-        let not_implemented = a.status == 501 && op.op["responses"].get("501").is_some();
-        if !(200..300).contains(&a.status) && !not_implemented {
+        if !(200..300).contains(&a.status) {
             problems.push(format!("{what}: answered {} {}", a.status, a.text()));
             continue;
         }
         problems.extend(conformance(&spec, &op, &what, &a));
+        if sketch {
+            problems.extend(sketch_answer_problems(&what, &x.op_id, &x.value, &a));
+        }
         // Clean up what the example created, checking that works too.
         let created_path = match x.op_id.as_str() {
             "uploadTemplate" => Some("/v1/templates/"),
@@ -859,8 +1201,8 @@ async fn request_examples_are_accepted_by_the_server() {
                 ));
             }
         }
-        if x.op_id == "putHandles" {
-            for h in ["etag", "server-timing"] {
+        if x.op_id == "putHandles" || sketch {
+            for h in ["etag", "deformd-revision", "server-timing"] {
                 if a.headers.get(h).is_none() {
                     problems.push(format!("{what}: no {h} header"));
                 }
@@ -883,7 +1225,7 @@ async fn unknown_fields_are_rejected_where_the_spec_forbids_them() {
 
     let mut problems = Vec::new();
     for x in request_examples(&spec) {
-        if x.media != "application/json" || x.op_id == "alignSession" || x.op_id == "addStrokes" {
+        if x.media != "application/json" {
             continue;
         }
         let target = spec.at(&spec.deref(&x.schema));
@@ -894,23 +1236,24 @@ async fn unknown_fields_are_rejected_where_the_spec_forbids_them() {
         );
         let mut value = x.value.clone();
         value["unexpected_field"] = json!(1);
-        let (method, path) = match x.op_id.as_str() {
-            "createSession" => ("POST", "/v1/sessions".to_owned()),
-            "putHandles" => ("PUT", format!("/v1/sessions/{session}/handles")),
+        let op = op_by_id(&spec, &x.op_id);
+        let path = match x.op_id.as_str() {
+            "createSession" => "/v1/sessions".to_owned(),
+            id if id == "putHandles" || is_sketch(id) => op.path.replace("{id}", &session),
             other => panic!("no request is known for {other}"),
         };
         let a = server
-            .send(method, &path, &json_ct, serde_json::to_vec(&value).ok())
+            .send(&op.method, &path, &json_ct, serde_json::to_vec(&value).ok())
             .await;
         let what = format!("{} example `{}` + unexpected_field", x.op_id, x.name);
-        if a.status != 422 && a.status != 400 {
+        if a.status != 422 || a.json()["field"] != "/unexpected_field" {
             problems.push(format!(
-                "{what}: answered {} (400/422 expected) {}",
+                "{what}: answered {} (422 naming /unexpected_field expected) {}",
                 a.status,
                 a.text()
             ));
         }
-        problems.extend(conformance(&spec, &op_by_id(&spec, &x.op_id), &what, &a));
+        problems.extend(conformance(&spec, &op, &what, &a));
     }
     // Nothing changed in the session.
     let now = server
@@ -945,6 +1288,18 @@ async fn answers_conform_to_the_spec() {
         "createSession",
         &created,
     ));
+    // A new session has no alignment and no sketch.
+    let identity = json!([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]);
+    let summary = created.json();
+    if !same_figures(&identity, &summary["alignment"])
+        || summary["strokes"] != 0
+        || summary["correspondences"] != 0
+    {
+        problems.push(format!(
+            "createSession: a new session's alignment {}, strokes {}, correspondences {}",
+            summary["alignment"], summary["strokes"], summary["correspondences"]
+        ));
+    }
     let session = created.json()["id"]
         .as_str()
         .unwrap_or("missing")
@@ -1023,4 +1378,405 @@ async fn answers_conform_to_the_spec() {
         &d,
     ));
     assert!(problems.is_empty(), "{problems:#?}");
+}
+
+/// One `/align` and one `/strokes` example, each on fresh `bar` sessions and
+/// answered as JSON and as GLB: the answers and their headers conform to the
+/// spec, both formats carry the same figures, the revision moves by one, the
+/// session summary takes the alignment and the stored sketch, and the
+/// `/align` example has its known answer.
+#[tokio::test]
+async fn sketch_answers_conform_to_the_spec() {
+    let spec = spec();
+    let server = Server::start().await;
+    let mut problems = Vec::new();
+    let rest: Vec<[f64; 3]> = serde_json::from_value(
+        server
+            .send("GET", "/v1/templates/bar?format=json", &[], None)
+            .await
+            .json()["positions"]
+            .clone(),
+    )
+    .expect("bar's rest positions");
+    for (op_id, name) in [("alignSession", "corners_xy"), ("addStrokes", "bend")] {
+        let op = op_by_id(&spec, op_id);
+        let request = example(&spec, op_id, name);
+        let mut figures = Vec::new();
+        for accept in ["application/json", "model/gltf-binary"] {
+            let (id, revision) = bar_session(&server).await;
+            let what = format!("{op_id} example `{name}` as {accept}");
+            let a = server
+                .send(
+                    "POST",
+                    &op.path.replace("{id}", &id),
+                    &[("content-type", "application/json"), ("accept", accept)],
+                    serde_json::to_vec(&request).ok(),
+                )
+                .await;
+            if a.status != 200 {
+                problems.push(format!("{what}: answered {} {}", a.status, a.text()));
+                continue;
+            }
+            if media_type(&a.content_type) != accept {
+                problems.push(format!("{what}: answered {}", a.content_type));
+            }
+            problems.extend(conformance(&spec, &op, &what, &a));
+            problems.extend(sketch_answer_problems(&what, op_id, &request, &a));
+            let next = revision.as_u64().map(|r| r + 1);
+            let etag = a.headers.get("etag").and_then(|v| v.to_str().ok());
+            if etag != next.map(|r| format!("\"{r}\"")).as_deref() {
+                problems.push(format!("{what}: ETag {etag:?} after revision {revision}"));
+            }
+            let (alignment, fit) = header_figures(&a).unwrap_or_default();
+            figures.push((alignment.clone(), fit));
+            if accept == "application/json" && name == "corners_xy" {
+                problems.extend(corners_xy_answer(&what, &request, &rest, &a.json()));
+            }
+            // The summary: the revision, the alignment (the first one, so the
+            // accumulated one) and the stored sketch.
+            let summary = server
+                .send("GET", &format!("/v1/sessions/{id}"), &[], None)
+                .await;
+            problems.extend(conformance(
+                &spec,
+                &op_by_id(&spec, "getSession"),
+                &format!("{what}, then getSession"),
+                &summary,
+            ));
+            let summary = summary.json();
+            if summary["revision"].as_u64() != next {
+                problems.push(format!(
+                    "{what}: revision {} after {revision}",
+                    summary["revision"]
+                ));
+            }
+            if !same_figures(&alignment["matrix"], &summary["alignment"]) {
+                problems.push(format!(
+                    "{what}: the summary's alignment {} is not the answer's {}",
+                    summary["alignment"], alignment["matrix"]
+                ));
+            }
+            let stored = |k: &str| match op_id {
+                "addStrokes" => json!(request[k].as_array().map_or(0, Vec::len)),
+                _ => json!(0),
+            };
+            for k in ["strokes", "correspondences"] {
+                if summary[k] != stored(k) {
+                    problems.push(format!(
+                        "{what}: the summary keeps {} {k}, {} expected",
+                        summary[k],
+                        stored(k)
+                    ));
+                }
+            }
+        }
+        if let [(a1, f1), (a2, f2)] = figures.as_slice() {
+            if !same_figures(a1, a2) || !same_figures(f1, f2) {
+                problems.push(format!(
+                    "{op_id} example `{name}`: JSON and GLB answers differ: {a1} {f1} / {a2} {f2}"
+                ));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{problems:#?}");
+}
+
+/// The known answer of the `/align` example `corners_xy` on `bar` as it is.
+/// Its sketch is `bar`'s outline in the xy view scaled by 1.5 about the
+/// origin, its corners tied to four non-coplanar corner vertices, so the
+/// similarity is exact: scale 1.5, rms 0, not coplanar, each corresponded
+/// vertex lands on its sketch point, and the answer is the rest mesh moved
+/// by the matrix (the session has no handles).
+fn corners_xy_answer(what: &str, request: &Value, rest: &[[f64; 3]], body: &Value) -> Vec<String> {
+    let alignment = &body["alignment"];
+    let m: Vec<f64> = serde_json::from_value(alignment["matrix"].clone()).unwrap_or_default();
+    if m.len() != 16 {
+        return vec![format!("{what}: no alignment matrix in {alignment}")];
+    }
+    let apply = |p: [f64; 3]| -> [f64; 3] {
+        [0, 1, 2].map(|r| m[r] * p[0] + m[4 + r] * p[1] + m[8 + r] * p[2] + m[12 + r])
+    };
+    let mut problems = Vec::new();
+    if [m[3], m[7], m[11], m[15]] != [0.0, 0.0, 0.0, 1.0] {
+        problems.push(format!(
+            "{what}: the matrix's last row is not 0 0 0 1: {m:?}"
+        ));
+    }
+    if alignment["scale"]
+        .as_f64()
+        .is_none_or(|s| (s - 1.5).abs() > 1e-6)
+    {
+        problems.push(format!(
+            "{what}: scale {} (1.5 expected)",
+            alignment["scale"]
+        ));
+    }
+    if alignment["rms"].as_f64().is_none_or(|r| r > 1e-6) {
+        problems.push(format!("{what}: rms {} (0 expected)", alignment["rms"]));
+    }
+    if alignment["coplanar"] != json!(false) {
+        problems.push(format!("{what}: coplanar {}", alignment["coplanar"]));
+    }
+    for c in request["correspondences"].as_array().into_iter().flatten() {
+        let Some(&p) = c["vertex"].as_u64().and_then(|v| rest.get(v as usize)) else {
+            problems.push(format!("{what}: {c} names no vertex of bar"));
+            continue;
+        };
+        let q = apply(p);
+        let (u, v) = (c["point"][0].as_f64(), c["point"][1].as_f64());
+        if u.is_none_or(|u| (q[0] - u).abs() > 1e-6) || v.is_none_or(|v| (q[1] - v).abs() > 1e-6) {
+            problems.push(format!("{what}: {c} is aligned to {q:?}"));
+        }
+    }
+    let positions: Vec<[f64; 3]> =
+        serde_json::from_value(body["positions"].clone()).unwrap_or_default();
+    if positions.len() != rest.len() {
+        problems.push(format!(
+            "{what}: {} positions for {} vertices",
+            positions.len(),
+            rest.len()
+        ));
+    }
+    let worst = positions
+        .iter()
+        .zip(rest)
+        .map(|(p, r)| {
+            let q = apply(*r);
+            (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    if worst > 1e-6 {
+        problems.push(format!(
+            "{what}: the answer is {worst} away from the rest mesh moved by the alignment"
+        ));
+    }
+    problems
+}
+
+/// Every sketch refusal is a 422 naming the field at fault (the spec's
+/// `SketchUnprocessable`), a stale `If-Match` is 412, and none changes the
+/// session.
+#[tokio::test]
+async fn sketch_refusals_name_the_field_at_fault() {
+    let spec = spec();
+    let server = Server::start().await;
+    let json_ct = [
+        ("content-type", "application/json"),
+        ("accept", "application/json"),
+    ];
+    let (session, revision) = bar_session(&server).await;
+    let vertices = server
+        .send("GET", &format!("/v1/sessions/{session}"), &json_ct, None)
+        .await
+        .json()["vertices"]
+        .as_u64()
+        .expect("the summary counts the vertices");
+    let line = json!({"points": [[0, 0], [1, 0], [1, 1]]});
+    // Four pairs on stroke 0, pair 1 tied to `vertex_1`.
+    let pairs = |vertex_1: u64| -> Value {
+        json!([
+            {"stroke": 0, "point": [0, 0], "vertex": 0},
+            {"stroke": 0, "point": [1, 0], "vertex": vertex_1},
+            {"stroke": 0, "point": [1, 1], "vertex": 2},
+            {"stroke": 0, "point": [0.5, 0], "vertex": 3},
+        ])
+    };
+    let bad_point = json!({"points": [[0, 0], [0, 1], [0, 2], [0, 3], [0, 4], [0, 5, 6]]});
+    let cases: Vec<(Value, &str)> = vec![
+        (json!({"strokes": [line]}), "/correspondences"),
+        (
+            json!({"strokes": [line], "correspondences": pairs(vertices)}),
+            "/correspondences/1/vertex",
+        ),
+        (
+            json!({"strokes": [line], "correspondences": [{"stroke": 1, "point": [0, 0], "vertex": 0}]}),
+            "/correspondences/0/stroke",
+        ),
+        (
+            json!({"strokes": [line, line, bad_point], "correspondences": pairs(1)}),
+            "/strokes/2/points/5",
+        ),
+        (
+            json!({"strokes": [line, {"points": [[0.5, 0.5], [0.5, 0.5]]}], "correspondences": pairs(1)}),
+            "/strokes/1/points",
+        ),
+        (
+            json!({"strokes": [line], "correspondences": pairs(1),
+                   "view": {"type": "orthographic", "eye": [0, 0, 1], "target": [0, 0, 1], "up": [0, 1, 0]}}),
+            "/view",
+        ),
+        (
+            json!({"strokes": [line], "correspondences": pairs(1), "smoothing": {"lambda": 0.5, "mu": -0.4}}),
+            "/smoothing/mu",
+        ),
+        (
+            json!({"strokes": [line], "correspondences": pairs(1), "alpha": 0}),
+            "/alpha",
+        ),
+    ];
+    let mut problems = Vec::new();
+    for op_id in ["alignSession", "addStrokes"] {
+        let op = op_by_id(&spec, op_id);
+        let path = op.path.replace("{id}", &session);
+        for (body, field) in &cases {
+            let a = server
+                .send("POST", &path, &json_ct, serde_json::to_vec(body).ok())
+                .await;
+            let what = format!("{op_id} {body}");
+            if a.status != 422 || a.json()["field"] != *field {
+                problems.push(format!(
+                    "{what}: answered {} (422 naming {field} expected) {}",
+                    a.status,
+                    a.text()
+                ));
+            }
+            if *field == "/correspondences"
+                && !a.json()["type"]
+                    .as_str()
+                    .is_some_and(|t| t.ends_with("too-few-correspondences"))
+            {
+                problems.push(format!("{what}: type {}", a.json()["type"]));
+            }
+            problems.extend(conformance(&spec, &op, &what, &a));
+        }
+        let valid = json!({"strokes": [line], "correspondences": pairs(1)});
+        let stale = server
+            .send(
+                "POST",
+                &path,
+                &[
+                    ("content-type", "application/json"),
+                    ("accept", "application/json"),
+                    ("if-match", "\"999\""),
+                ],
+                serde_json::to_vec(&valid).ok(),
+            )
+            .await;
+        let what = format!("{op_id} with a stale If-Match");
+        if stale.status != 412 || stale.json()["field"] != "If-Match" {
+            problems.push(format!(
+                "{what}: answered {} (412 naming If-Match expected) {}",
+                stale.status,
+                stale.text()
+            ));
+        }
+        problems.extend(conformance(&spec, &op, &what, &stale));
+    }
+    let now = server
+        .send("GET", &format!("/v1/sessions/{session}"), &json_ct, None)
+        .await
+        .json();
+    assert_eq!(
+        now["revision"], revision,
+        "refused requests must not change the session"
+    );
+    assert!(problems.is_empty(), "{problems:#?}");
+}
+
+/// The checks the live sketch tests rely on, on answers made up here: a
+/// consistent `/strokes` answer passes, and each kind of disagreement between
+/// its headers, its body and the spec is found.
+#[test]
+fn sketch_answer_checks_find_disagreements() {
+    let spec = spec();
+    let op = op_by_id(&spec, "addStrokes");
+    let request = example(&spec, "addStrokes", "bend");
+    let matrix = [
+        1.5, 0.0, 0.0, 0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 1.5, 0.0, 0.25, 0.0, 0.0, 1.0,
+    ];
+    let body = json!({"session": "s", "revision": 1, "refactorized": true,
+        "positions": [[0, 0, 0]], "energy": 0.5, "max_constraint_error": 0,
+        "iterations": 1, "timings_ms": {"solve": 1.0},
+        "alignment": {"matrix": matrix, "scale": 1.5, "rms": 0.001, "coplanar": false},
+        "fit": {"method": "gradient", "rms": 0.002, "matched": 40, "rounds": 1}});
+    let text = matrix.map(|x| x.to_string()).join(",");
+    let headers = vec![
+        ("etag", "\"1\"".to_owned()),
+        ("deformd-revision", "1".to_owned()),
+        ("deformd-alignment", text.clone()),
+        ("deformd-alignment-scale", "1.5".to_owned()),
+        ("deformd-alignment-rms", "0.001".to_owned()),
+        ("deformd-alignment-coplanar", "false".to_owned()),
+        ("deformd-fit-rms", "0.002".to_owned()),
+        ("deformd-fit-matched", "40".to_owned()),
+        ("deformd-fit-rounds", "1".to_owned()),
+    ];
+    let answer = |headers: &[(&str, String)], body: &Value| {
+        let mut map = reqwest::header::HeaderMap::new();
+        for (k, v) in headers {
+            map.insert(
+                reqwest::header::HeaderName::from_bytes(k.as_bytes()).expect("header name"),
+                reqwest::header::HeaderValue::from_str(v).expect("header value"),
+            );
+        }
+        Answer {
+            status: 200,
+            content_type: "application/json".to_owned(),
+            headers: map,
+            body: serde_json::to_vec(body).unwrap_or_default(),
+        }
+    };
+    let check = |headers: &[(&str, String)], body: &Value| {
+        let a = answer(headers, body);
+        let mut p = conformance(&spec, &op, "made up", &a);
+        p.extend(sketch_answer_problems(
+            "made up",
+            "addStrokes",
+            &request,
+            &a,
+        ));
+        p
+    };
+    assert_eq!(check(&headers, &body), Vec::<String>::new());
+    let with = |name: &str, value: &str| -> Vec<(&'static str, String)> {
+        headers
+            .iter()
+            .map(|(k, v)| {
+                (
+                    *k,
+                    if *k == name {
+                        value.to_owned()
+                    } else {
+                        v.clone()
+                    },
+                )
+            })
+            .collect()
+    };
+    for (name, value) in [
+        ("deformd-alignment-scale", "1.25"),  // not the body's figure
+        ("deformd-fit-rounds", "0"),          // under the header schema's minimum
+        ("deformd-fit-matched", "forty"),     // not a number
+        ("deformd-alignment-coplanar", "no"), // not a boolean
+        ("deformd-alignment", &text.replace(',', ", ")), // spaces
+        ("deformd-alignment", "1,0,0"),       // not 16 numbers
+    ] {
+        assert!(
+            !check(&with(name, value), &body).is_empty(),
+            "{name}: {value} should be found"
+        );
+    }
+    let without = |name: &str| -> Vec<(&'static str, String)> {
+        headers
+            .iter()
+            .filter(|(k, _)| *k != name)
+            .cloned()
+            .collect()
+    };
+    assert!(!check(&without("deformd-fit-rms"), &body).is_empty());
+    let alignment_only: Vec<(&str, String)> = headers
+        .iter()
+        .filter(|(k, _)| !k.starts_with("deformd-alignment"))
+        .cloned()
+        .collect();
+    assert!(
+        !check(&alignment_only, &body).is_empty(),
+        "an aligning request without alignment headers"
+    );
+    let mut no_fit = body.clone();
+    no_fit.as_object_mut().map(|o| o.remove("fit"));
+    assert!(!check(&headers, &no_fit).is_empty());
+    let mut other_method = body.clone();
+    other_method["fit"]["method"] = json!("arap");
+    assert!(!check(&headers, &other_method).is_empty());
 }
