@@ -3,10 +3,12 @@
 # them to a live deformd and checks the answers against the spec (no 5xx,
 # documented status codes, content types, headers and response schemas).
 #
-# Usage: tests/schemathesis/run.sh [BINARY | CARGO_TARGET_DIR]
+# Usage: tests/schemathesis/run.sh [BINARY | CARGO_TARGET_DIR] [SCHEMATHESIS OPTIONS...]
 #   Builds nothing: give it the release binary (.ci/run builds it with
 #   `cargo build --release --locked --bin deformd`) or a target dir holding
-#   release/deformd. Default: $CARGO_TARGET_DIR/release/deformd.
+#   release/deformd. Default: $CARGO_TARGET_DIR/release/deformd. Further
+#   arguments go to `schemathesis run`, e.g. `--include-operation-id addStrokes`
+#   or `--exclude-operation-id alignSession`.
 # Environment: SCHEMATHESIS_MAX_EXAMPLES (default 50), SCHEMATHESIS_SEED
 #   (default 1, so CI runs are reproducible), DEFORMD_VENV (default
 #   $HOME/.cache/deformd-venv: schemathesis is installed there once, pinned by
@@ -18,6 +20,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
 
 arg="${1:-${CARGO_TARGET_DIR:-$root/target}}"
+if [ "$#" -gt 0 ]; then shift; fi
 if [ -d "$arg" ]; then bin="$arg/release/deformd"; else bin="$arg"; fi
 if [ ! -x "$bin" ]; then
   echo "run.sh: no deformd binary at $bin (cargo build --release --locked --bin deformd)" >&2
@@ -75,20 +78,37 @@ then
   tail -n 40 "$tmp/stderr" >&2
   exit 1
 fi
-echo "== schemathesis $want against $addr"
+# The session the hooks send the sketch operations to (see hooks.py): one on
+# the built-in `bar` template, opened before the fuzzing starts.
+fuzz_session="$("$venv/bin/python" - "$addr" <<'PY'
+import json, sys, urllib.request
+req = urllib.request.Request(
+    sys.argv[1] + "/v1/sessions",
+    data=json.dumps({"template": "bar"}).encode(),
+    headers={"content-type": "application/json"},
+)
+with urllib.request.urlopen(req, timeout=60) as r:
+    summary = json.load(r)
+print(summary["id"], summary["vertices"])
+PY
+)" || { echo "run.sh: could not open a session on bar" >&2; exit 1; }
+read -r DEFORMD_FUZZ_SESSION DEFORMD_FUZZ_VERTICES <<<"$fuzz_session"
+export DEFORMD_FUZZ_SESSION DEFORMD_FUZZ_VERTICES
+echo "== schemathesis $want against $addr (sketches on session $DEFORMD_FUZZ_SESSION, $DEFORMD_FUZZ_VERTICES vertices)"
 
 started=$(date +%s)
 set +e
 (
   cd "$tmp"  # schemathesis and hypothesis write their scratch files here
-  SCHEMATHESIS_HOOKS="$here/hooks.py" timeout 600 "$venv/bin/schemathesis" --config-file "$here/schemathesis.toml" run "$root/proto/openapi.yaml" \
+  SCHEMATHESIS_HOOKS="$here/hooks.py" timeout 600 "$venv/bin/schemathesis" run "$root/proto/openapi.yaml" \
     --url "$addr" \
     --checks not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,response_schema_conformance \
     --max-examples "${SCHEMATHESIS_MAX_EXAMPLES:-50}" \
     --seed "${SCHEMATHESIS_SEED:-1}" \
     --generation-database none \
     --request-timeout 30 \
-    --no-color
+    --no-color \
+    "$@"
 )
 status=$?
 set -e
