@@ -250,6 +250,8 @@ mod tests {
             created_at: "2026-01-01T00:00:00.000Z".into(),
             updated_at: "2026-01-01T00:00:00.000Z".into(),
             last: LastSolve::default(),
+            alignment: None,
+            sketch: None,
         }
     }
 
