@@ -674,10 +674,10 @@ components:
         type: integer
         minimum: 0
     FitRounds:
-      description: 'Correspond-and-deform rounds (`fit.rounds`; 1 without `auto_correspond`). On every `/strokes` answer.'
+      description: 'Correspond-and-deform rounds (`fit.rounds`): deformations solved; 1 without `auto_correspond`, 0 for `fit` none. On every `/strokes` answer.'
       schema:
         type: integer
-        minimum: 1
+        minimum: 0
   responses:
     Mesh:
       description: |
@@ -1276,9 +1276,9 @@ components:
           type: integer
           minimum: 0
         rounds:
-          description: correspond-and-deform rounds (docs/algorithms.md §11.3); 1 without `auto_correspond`
+          description: correspond-and-deform rounds, the deformations solved (docs/algorithms.md §11.3); 1 without `auto_correspond`, 0 for `fit` none
           type: integer
-          minimum: 1
+          minimum: 0
     Fit:
       description: "how the aligned mesh is fitted to the strokes: `gradient` deformation gradients (the sketch-fitting thesis, docs/algorithms.md §5), `lse` Laplacian surface editing (§3), `arap` as-rigid-as-possible (§4), each with the sketch's projection constraints (§8); `none` aligns only"
       type: string

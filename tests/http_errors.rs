@@ -290,12 +290,6 @@ async fn invalid_session_creation() {
             Some("/template"),
         ),
         (
-            json!({"template": "bar", "method": "gradient"}),
-            422,
-            "method-not-implemented",
-            Some("/method"),
-        ),
-        (
             json!({"template": "bar", "method": "magic"}),
             422,
             "invalid-value",
@@ -491,22 +485,15 @@ async fn not_found_forbidden_conflict_and_routing() {
         .await
         .unwrap();
     assert_eq!(r.status(), 204);
-    // 501: sketch fitting is in the contract, not in this release.
+    // A sketch that aligns (the default) needs at least 4 correspondences.
     let sketch = json!({"strokes": [{"points": [[0, 0], [1, 1]]}]});
-    problem(
-        app.post_json(&format!("/v1/sessions/{id}/strokes"), &sketch)
-            .await,
-        501,
-        "not-implemented",
-    )
-    .await;
-    problem(
-        app.post_json(&format!("/v1/sessions/{id}/align"), &sketch)
-            .await,
-        501,
-        "not-implemented",
-    )
-    .await;
+    for op in ["strokes", "align"] {
+        let r = app
+            .post_json(&format!("/v1/sessions/{id}/{op}"), &sketch)
+            .await;
+        let body = problem(r, 422, "too-few-correspondences").await;
+        assert_eq!(body["field"], "/correspondences");
+    }
     problem(
         app.post_json(&format!("/v1/sessions/{missing}/align"), &sketch)
             .await,

@@ -347,8 +347,8 @@ fn sketch_schemas_reject_what_the_parser_rejects(spec: &Spec) {
     }
     let mut fifteen = alignment.clone();
     fifteen["matrix"] = json!(identity.as_array().map(|m| m[..15].to_vec()));
-    let mut zero_rounds = fit.clone();
-    zero_rounds["rounds"] = json!(0);
+    let mut negative_rounds = fit.clone();
+    negative_rounds["rounds"] = json!(-1);
     for (schema, bad) in [
         (aligned, mesh.clone()),
         (aligned, with(json!({"alignment": fifteen}))),
@@ -359,7 +359,10 @@ fn sketch_schemas_reject_what_the_parser_rejects(spec: &Spec) {
             ),
         ),
         (fitted, with(json!({"alignment": alignment}))),
-        (fitted, with(json!({"alignment": null, "fit": zero_rounds}))),
+        (
+            fitted,
+            with(json!({"alignment": null, "fit": negative_rounds})),
+        ),
         (
             fitted,
             with(
@@ -1076,8 +1079,12 @@ fn sketch_answer_problems(what: &str, op_id: &str, request: &Value, a: &Answer) 
                 body["fit"]["method"]
             ));
         }
-        let rounds_one = request["auto_correspond"] != json!(true);
-        if rounds_one && body["fit"]["rounds"] != json!(1) {
+        let rounds = if method == json!("none") && request["strokes"] != json!([]) {
+            0
+        } else {
+            1
+        };
+        if request["auto_correspond"] != json!(true) && body["fit"]["rounds"] != json!(rounds) {
             problems.push(format!(
                 "{what}: {} rounds without auto_correspond",
                 body["fit"]["rounds"]

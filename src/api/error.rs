@@ -137,7 +137,6 @@ impl ApiError {
             "timeout" => "Request timed out",
             "starting" => "Service starting",
             "not-acceptable" => "Not acceptable",
-            "not-implemented" => "Not implemented",
             "unauthorized" => "Unauthorized",
             _ => self.status.canonical_reason().unwrap_or("Error"),
         }
@@ -206,9 +205,6 @@ pub fn from_service(e: Error, retry: u64) -> ApiError {
             ApiError::invalid("index-out-of-range", detail, pointer(at)).index(index)
         }
         Error::Import(i) => from_import(i),
-        Error::NotImplemented { .. } => {
-            ApiError::new(S::NOT_IMPLEMENTED, "not-implemented", detail)
-        }
         Error::TooManySessions { .. } => {
             ApiError::new(S::TOO_MANY_REQUESTS, "too-many-sessions", detail).retry_after(retry)
         }

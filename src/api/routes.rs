@@ -391,6 +391,8 @@ async fn sketch(
     JsonBody(v): JsonBody,
     kind: SketchKind,
 ) -> ApiResult {
+    // An unknown session is a 404 whatever the body says.
+    st.service.session(&id).map_err(|e| st.err(e))?;
     let enc = negotiate(&h, &q)?;
     let expected = if_match(&h)?;
     let spec = parse::sketch_update(&v)?;

@@ -114,8 +114,6 @@ pub enum Error {
     },
     #[error(transparent)]
     Import(#[from] ImportError),
-    #[error("{what} is not implemented in this release")]
-    NotImplemented { what: String },
     #[error("too many sessions: the limit is {limit}; delete one or retry later")]
     TooManySessions { limit: usize },
     #[error("the factorization memory budget is used up by other sessions; retry later")]

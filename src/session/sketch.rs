@@ -347,6 +347,12 @@ impl SketchUpdate<'_> {
                 };
                 let (outcome, positions, record_sketch) = if clearing {
                     let (o, p) = solve(&base).map_err(Failure::Keep)?;
+                    fit_figures = Some(FitFigures {
+                        method: self.spec.fit,
+                        rms: 0.0,
+                        matched: 0,
+                        rounds: 1,
+                    });
                     (o, p, None)
                 } else {
                     let weight = Weight::new(self.spec.weights.beta / self.spec.weights.alpha)
