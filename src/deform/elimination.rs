@@ -5,10 +5,11 @@
 //! when it is a soft handle (the exact minimiser of its only energy term), and
 //! takes its prescribed value when known.
 
-use faer::{Mat, MatRef};
+use faer::{Mat, MatMut, MatRef};
 
-use crate::deform::solver::SparseMatrix;
-use crate::deform::Layout;
+use crate::deform::prepared::KeyedSystem;
+use crate::deform::solver::{SolverError, SparseMatrix};
+use crate::deform::{DeformError, Layout};
 
 /// Whether each column of `a` (#R by #V) is entirely zero: #V flags.
 pub(crate) fn zero_columns(a: &SparseMatrix) -> Vec<bool> {
@@ -115,4 +116,57 @@ impl Elimination {
         }
         (self.known_buf.as_ref(), self.soft_buf.as_ref())
     }
+}
+
+/// A per-coordinate linear method's prepared system (`laplacian`,
+/// `gradient`): the [`KeyedSystem`] of `Q` with the vertices without energy
+/// eliminated, and how to fill their values at each solve.
+#[derive(Debug, Default)]
+pub(crate) struct EliminatedSystem {
+    pub system: KeyedSystem,
+    /// O(#constrained), left out of the factor bytes (which thus equal the
+    /// limit check).
+    mapping: Option<Elimination>,
+}
+
+impl EliminatedSystem {
+    /// Factorize `q` (#V by #V) for `layout`, eliminating the vertices
+    /// flagged in `energyless`. On error nothing stays prepared.
+    pub(crate) fn factorize(
+        &mut self,
+        layout: &Layout,
+        q: &SparseMatrix,
+        energyless: &[bool],
+    ) -> Result<(), DeformError> {
+        let sets = Elimination::sets(layout, energyless);
+        self.mapping = None;
+        self.system
+            .rebuild(layout, q, &sets.known, &sets.soft, Some(1.0))?;
+        self.mapping = Some(sets.elimination);
+        Ok(())
+    }
+
+    /// Solve the prepared system for `layout` with right-hand side `b` (#V by
+    /// 3) into `x` (#V by 3); `rest` gives eliminated free vertices their
+    /// value, `initial` the depth of gauged projected vertices.
+    pub(crate) fn solve_into(
+        &mut self,
+        layout: &Layout,
+        b: MatRef<'_, f64>,
+        rest: &[[f64; 3]],
+        initial: &[[f64; 3]],
+        x: MatMut<'_, f64>,
+    ) -> Result<(), DeformError> {
+        let p = self.mapping.as_mut().ok_or(SolverError::NotPrepared)?;
+        let (known, soft) = p.values(layout, rest);
+        self.system.solve(layout, b, known, soft, initial, x)?;
+        Ok(())
+    }
+}
+
+/// The rows of a #V by 3 matrix as positions.
+pub(crate) fn rows(x: &Mat<f64>) -> Vec<[f64; 3]> {
+    (0..x.nrows())
+        .map(|i| [x[(i, 0)], x[(i, 1)], x[(i, 2)]])
+        .collect()
 }

@@ -43,7 +43,7 @@ use faer::{Mat, Par};
 use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
-use crate::deform::elimination::{zero_columns, Elimination};
+use crate::deform::elimination::{rows, zero_columns, EliminatedSystem};
 use crate::deform::operators::{face_areas, gradient_operator};
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::rotation_field::RotationField;
@@ -99,8 +99,7 @@ pub struct Gradient {
     b: Mat<f64>,
     /// Vertices with a zero column of `G` (no energy).
     energyless: Vec<bool>,
-    system: KeyedSystem,
-    mapping: Option<Elimination>,
+    solver: EliminatedSystem,
     /// #V by 3 solve output.
     x: Mat<f64>,
     /// Propagates a layout's rotation groups to face targets.
@@ -114,7 +113,7 @@ impl std::fmt::Debug for Gradient {
         f.debug_struct("Gradient")
             .field("n", &self.rest.len())
             .field("faces", &self.psi.len())
-            .field("prepared", &self.mapping.is_some())
+            .field("prepared", &self.solver.system.quadratic().is_some())
             .finish()
     }
 }
@@ -179,8 +178,7 @@ impl Gradient {
             targets: vec![Matrix3::identity(); m],
             b: Mat::zeros(n, 3),
             energyless,
-            system: KeyedSystem::default(),
-            mapping: None,
+            solver: EliminatedSystem::default(),
             x: Mat::zeros(n, 3),
             field,
             applied: Vec::new(),
@@ -232,7 +230,7 @@ impl Gradient {
 
     /// Numeric factorizations so far (a projected layout makes two).
     pub fn factorizations(&self) -> usize {
-        self.system.factorizations()
+        self.solver.system.factorizations()
     }
 
     /// `b_d = GᵀΨ t_d`: `(b_d)_v = Σ_{f ∋ v} ψ_f ∇φ_v^f · T_f[d, :]` (the
@@ -316,20 +314,15 @@ impl PreparedMethod for Gradient {
     }
 
     fn system(&self) -> &KeyedSystem {
-        &self.system
+        &self.solver.system
     }
 
     fn system_mut(&mut self) -> &mut KeyedSystem {
-        &mut self.system
+        &mut self.solver.system
     }
 
     fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
-        let sets = Elimination::sets(layout, &self.energyless);
-        self.mapping = None;
-        self.system
-            .rebuild(layout, &self.k, &sets.known, &sets.soft, Some(1.0))?;
-        self.mapping = Some(sets.elimination);
-        Ok(())
+        self.solver.factorize(layout, &self.k, &self.energyless)
     }
 
     /// One back-substitution (two with a projection); `iterations` and
@@ -343,20 +336,15 @@ impl PreparedMethod for Gradient {
         _tolerance: f64,
     ) -> Result<Solution, DeformError> {
         self.apply_rotations(layout)?;
-        let p = self.mapping.as_mut().ok_or(SolverError::NotPrepared)?;
-        let (known, soft) = p.values(layout, &self.rest);
-        self.system.solve(
+        self.solver.solve_into(
             layout,
             self.b.as_ref(),
-            known,
-            soft,
+            &self.rest,
             initial,
             self.x.as_mut(),
         )?;
         let shape = self.shape_energy(&self.x);
-        let positions = (0..self.x.nrows())
-            .map(|i| [self.x[(i, 0)], self.x[(i, 1)], self.x[(i, 2)]])
-            .collect();
+        let positions = rows(&self.x);
         Ok(Solution::linear(layout, positions, shape))
     }
 }

@@ -27,10 +27,10 @@
 use faer::sparse::linalg::matmul::sparse_sparse_matmul;
 use faer::{Mat, Par};
 
-use crate::deform::elimination::{zero_columns, Elimination};
+use crate::deform::elimination::{rows, zero_columns, EliminatedSystem};
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
 use crate::deform::prepared::KeyedSystem;
-use crate::deform::solver::{FixedQuadratic, SolverError, SparseMatrix};
+use crate::deform::solver::{FixedQuadratic, SparseMatrix};
 use crate::deform::{DeformError, Layout, PreparedMethod, Solution, Weights};
 use crate::mesh::{Topology, TriMesh};
 
@@ -48,10 +48,7 @@ pub struct Laplacian {
     b: Mat<f64>,
     /// Vertices with a zero Laplacian column (no energy).
     energyless: Vec<bool>,
-    system: KeyedSystem,
-    /// O(#constrained), left out of `factor_bytes` (which thus equals the
-    /// limit check).
-    mapping: Option<Elimination>,
+    solver: EliminatedSystem,
     /// #V by 3 solve output and residual buffers.
     x: Mat<f64>,
     resid: Mat<f64>,
@@ -62,7 +59,7 @@ impl std::fmt::Debug for Laplacian {
         f.debug_struct("Laplacian")
             .field("weights", &self.weights)
             .field("n", &self.rest.len())
-            .field("prepared", &self.mapping.is_some())
+            .field("prepared", &self.solver.system.quadratic().is_some())
             .finish()
     }
 }
@@ -117,8 +114,7 @@ impl Laplacian {
             delta,
             b,
             energyless,
-            system: KeyedSystem::default(),
-            mapping: None,
+            solver: EliminatedSystem::default(),
             x: Mat::zeros(n, 3),
             resid: Mat::zeros(n, 3),
         }
@@ -136,17 +132,17 @@ impl Laplacian {
 
     /// The prepared system, if any.
     pub fn quadratic(&self) -> Option<&FixedQuadratic> {
-        self.system.quadratic()
+        self.solver.system.quadratic()
     }
 
     /// How many symbolic analyses (new eliminated sets) were done so far.
     pub fn symbolic_analyses(&self) -> usize {
-        self.system.analyses()
+        self.solver.system.analyses()
     }
 
     /// How many numeric factorizations were done so far (analyses included).
     pub fn numeric_factorizations(&self) -> usize {
-        self.system.factorizations()
+        self.solver.system.factorizations()
     }
 
     /// The `‖L x − δ‖²` of the buffered solution.
@@ -169,20 +165,15 @@ impl PreparedMethod for Laplacian {
     }
 
     fn system(&self) -> &KeyedSystem {
-        &self.system
+        &self.solver.system
     }
 
     fn system_mut(&mut self) -> &mut KeyedSystem {
-        &mut self.system
+        &mut self.solver.system
     }
 
     fn factorize(&mut self, layout: &Layout) -> Result<(), DeformError> {
-        let sets = Elimination::sets(layout, &self.energyless);
-        self.mapping = None;
-        self.system
-            .rebuild(layout, &self.q, &sets.known, &sets.soft, Some(1.0))?;
-        self.mapping = Some(sets.elimination);
-        Ok(())
+        self.solver.factorize(layout, &self.q, &self.energyless)
     }
 
     /// One back-substitution (two with a projection); `iterations` and
@@ -195,21 +186,16 @@ impl PreparedMethod for Laplacian {
         _iterations: usize,
         _tolerance: f64,
     ) -> Result<Solution, DeformError> {
-        let p = self.mapping.as_mut().ok_or(SolverError::NotPrepared)?;
-        let (known, soft) = p.values(layout, &self.rest);
-        self.system.solve(
+        self.solver.solve_into(
             layout,
             self.b.as_ref(),
-            known,
-            soft,
+            &self.rest,
             initial,
             self.x.as_mut(),
         )?;
         // E = ‖Lx − δ‖² + w Σ |x_s − t_s|² (the soft term as LSE and ARAP report it).
         let distortion = self.energy();
-        let positions = (0..self.x.nrows())
-            .map(|i| [self.x[(i, 0)], self.x[(i, 1)], self.x[(i, 2)]])
-            .collect();
+        let positions = rows(&self.x);
         Ok(Solution::linear(layout, positions, distortion))
     }
 }

@@ -6,9 +6,10 @@
 //! into the typed commands of [`spec`] and calls it.
 //!
 //! Where things are:
-//! - [`handles`]: `PUT /handles`, the hot path — the session's critical
-//!   section and the commit; [`solve`] is its blocking part (resolve the
-//!   handle set, factorize within the budget, solve, encode);
+//! - [`handles`]: `PUT /handles`, the hot path; [`solve`] is its blocking
+//!   part (resolve the handle set, factorize within the budget, solve,
+//!   encode); `change` is the critical section and commit every change of a
+//!   session runs;
 //! - [`sketch`]: `/align` and `/strokes`, on the same critical section and
 //!   commit as the handles;
 //! - [`sessions`]: opening, reading and deleting sessions, expiry;
@@ -36,6 +37,7 @@
 //!   iterative solve continues from them.
 
 pub mod budget;
+mod change;
 pub mod cpu;
 pub mod encode;
 pub mod error;

@@ -18,16 +18,15 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, Matrix4};
 
-use super::budget::FactorBudget;
+use super::change::{Change, Job};
 use super::encode::{
     encode_session, AlignmentFigures, Encoding, FitFigures, SketchFigures, SolveFigures,
 };
 use super::error::{CorrespondencePart, Location};
-use super::handles::{elapsed_ms, lock_for_change};
 use super::record::{now_rfc3339, LastSolve, SessionRecord, SketchRecord};
 use super::service::Service;
 use super::sketch_spec::{Fit, SketchSpec};
-use super::slot::{apply_affine, Live, Slot, Snapshot};
+use super::slot::{apply_affine, Live};
 use super::solve::{check_positions, deform_error, solve_within_budget, Failure};
 use super::spec::constraints;
 use super::template::Template;
@@ -46,20 +45,9 @@ pub enum SketchKind {
     Strokes,
 }
 
-/// A computed (not yet acknowledged) sketch update.
-struct Computed {
-    record: SessionRecord,
-    positions: Vec<[f64; 3]>,
-    rest: Arc<TriMesh>,
-    figures: SolveFigures,
-    factorize_s: f64,
-    solve_s: f64,
-    encode_s: f64,
-    body: Vec<u8>,
-}
-
 impl Service {
-    /// Align the session to a sketch (`/align`) or fit it (`/strokes`).
+    /// Align the session to a sketch (`/align`) or fit it (`/strokes`): a
+    /// change of the session ([`super::change`]).
     pub async fn sketch(
         self: &Arc<Self>,
         id: &str,
@@ -69,117 +57,23 @@ impl Service {
         enc: Encoding,
         deadline: Instant,
     ) -> Result<Answer, Error> {
-        let slot = self.slot(id)?;
-        let svc = self.clone();
-        tokio::spawn(async move {
-            svc.sketch_locked(slot, kind, spec, if_match, enc, deadline)
-                .await
-        })
-        .await
-        .map_err(|e| Error::Internal(format!("update task failed: {e}")))?
-    }
-
-    async fn sketch_locked(
-        self: Arc<Self>,
-        slot: Arc<Slot>,
-        kind: SketchKind,
-        spec: SketchSpec,
-        if_match: Option<Vec<u64>>,
-        enc: Encoding,
-        deadline: Instant,
-    ) -> Result<Answer, Error> {
-        let t0 = Instant::now();
-        let (mut guard, snap) = lock_for_change(&slot, if_match.as_deref(), deadline).await?;
-        let permit = self.cpu.acquire(deadline).await?;
-        let wait_ms = elapsed_ms(t0);
-        let live = guard.live.take();
-        let (svc, job_slot, job_snap) = (self.clone(), slot.clone(), snap.clone());
-        let job = tokio::task::spawn_blocking(move || {
-            let _permit = permit;
-            let update = SketchUpdate {
-                template: &job_slot.template,
-                snap: &job_snap,
+        let compute = Box::new(move |job: &Job<'_>, live| {
+            SketchUpdate {
+                job,
                 spec: &spec,
                 kind,
-                budget: FactorBudget {
-                    total: svc.config.sessions.max_factor_bytes,
-                    used: &svc.factor_total,
-                    mine: &job_slot.factor_bytes,
-                    gate: &svc.factor_gate,
-                },
-                enc,
-            };
-            update.run(live)
-        })
-        .await;
-        let (live, result) = match job {
-            Ok(x) => x,
-            Err(e) => {
-                self.account(&slot, 0);
-                return Err(Error::Internal(format!("the sketch task failed: {e}")));
             }
-        };
-        let bytes = live.as_ref().map_or(0, Live::factor_bytes);
-        let computed = match result {
-            Ok(c) => c,
-            Err(e) => {
-                guard.live = live;
-                self.account(&slot, bytes);
-                return Err(e);
-            }
-        };
-        if Instant::now() > deadline {
-            self.account(&slot, 0);
-            return Err(Error::Timeout);
-        }
-        let tp = Instant::now();
-        let revision = computed.record.revision;
-        let refactorized = computed.figures.refactorized;
-        let sketch = computed.figures.sketch.clone();
-        let stored = self
-            .commit(
-                &slot,
-                computed.record,
-                Arc::new(computed.positions),
-                computed.rest,
-            )
-            .await;
-        if let Err(e) = stored {
-            self.account(&slot, 0);
-            return Err(e);
-        }
-        let persist_ms = elapsed_ms(tp);
-        guard.live = live;
-        self.account(&slot, bytes);
-        if refactorized {
-            metrics::counter!("deformd_factorizations_total").increment(1);
-        }
-        let mut timings = vec![("wait", wait_ms)];
-        if refactorized {
-            timings.push(("factorize", computed.factorize_s * 1e3));
-        }
-        timings.push(("solve", computed.solve_s * 1e3));
-        timings.push(("encode", computed.encode_s * 1e3));
-        timings.push(("persist", persist_ms));
-        Ok(Answer {
-            body: computed.body,
-            content_type: enc.media_type(),
-            revision,
-            refactorized: Some(refactorized),
-            timings_ms: timings,
-            sketch,
-        })
+            .run(live)
+        });
+        self.change(id, if_match, enc, deadline, compute).await
     }
 }
 
 /// One sketch update, as the blocking job sees it.
 struct SketchUpdate<'a> {
-    template: &'a Template,
-    snap: &'a Snapshot,
+    job: &'a Job<'a>,
     spec: &'a SketchSpec,
     kind: SketchKind,
-    budget: FactorBudget<'a>,
-    enc: Encoding,
 }
 
 /// The session state a sketch update works on: rest pose, positions and
@@ -192,15 +86,15 @@ struct State {
 }
 
 impl SketchUpdate<'_> {
-    fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Computed, Error>) {
+    fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Change, Error>) {
         let sketch = match self.sketch() {
             Ok(s) => s,
             Err(e) => return (live, Err(e)),
         };
         let mut state = State {
-            rest: self.snap.rest.clone(),
-            positions: self.snap.positions.to_vec(),
-            record: self.snap.record.clone(),
+            rest: self.job.snap.rest.clone(),
+            positions: self.job.snap.positions.to_vec(),
+            record: self.job.snap.record.clone(),
             alignment: None,
         };
         let mut live = live;
@@ -212,12 +106,17 @@ impl SketchUpdate<'_> {
             live = None;
         }
         let mut live = live.unwrap_or_else(|| {
-            Live::new(self.template, &state.rest, &state.record, &state.positions)
+            Live::new(
+                self.job.template,
+                &state.rest,
+                &state.record,
+                &state.positions,
+            )
         });
         match self.finish(&sketch, state, &mut live) {
             Ok(c) => (Some(live), Ok(c)),
             Err(Failure::Keep(e)) => {
-                live.set_positions(&self.snap.positions);
+                live.set_positions(&self.job.snap.positions);
                 let keep = self.kind == SketchKind::Strokes && !self.spec.align;
                 (keep.then_some(live), Err(e))
             }
@@ -247,7 +146,7 @@ impl SketchUpdate<'_> {
             &strokes,
             &self.spec.smoothing,
             &pairs,
-            self.snap.rest.positions.len(),
+            self.job.snap.rest.positions.len(),
         )
         .map_err(sketch_error)
     }
@@ -300,7 +199,7 @@ impl SketchUpdate<'_> {
         sketch: &Sketch,
         mut state: State,
         live: &mut Live,
-    ) -> Result<Computed, Failure> {
+    ) -> Result<Change, Failure> {
         let (mut factorize_s, mut solve_s, mut refactorized) = (0.0, 0.0, false);
         let mut energy = None;
         let mut max_error = 0.0;
@@ -335,13 +234,13 @@ impl SketchUpdate<'_> {
                     live.deformer.factor_bytes()
                 };
                 let deformer =
-                    live.deformer_for(method, self.template, &state.rest, &state.positions);
+                    live.deformer_for(method, self.job.template, &state.rest, &state.positions);
                 let mut solve = |c: &crate::deform::Constraints| -> Result<_, Error> {
                     let layout = deformer.layout(c).map_err(|e| match e {
                         DeformError::Constraint(ce) => stored_constraint_error(ce),
                         e => deform_error(e, method),
                     })?;
-                    let o = solve_within_budget(deformer, held, &layout, &self.budget, method)?;
+                    let o = solve_within_budget(deformer, held, &layout, &self.job.budget, method)?;
                     let p = o.solution.positions.clone();
                     Ok((o, p))
                 };
@@ -371,7 +270,7 @@ impl SketchUpdate<'_> {
                     let fitted = fit(
                         sketch,
                         &state.rest,
-                        &self.template.topology,
+                        &self.job.template.topology,
                         &base,
                         &options,
                         &mut solve,
@@ -404,7 +303,7 @@ impl SketchUpdate<'_> {
                 // fit "none": align only; the sketch adds no constraint.
                 fit_figures = Some(FitFigures {
                     method: Fit::None,
-                    rms: fit_rms(sketch, &state.rest, self.template, &state.positions),
+                    rms: fit_rms(sketch, &state.rest, self.job.template, &state.positions),
                     matched: 0,
                     rounds: 0,
                 });
@@ -441,23 +340,24 @@ impl SketchUpdate<'_> {
             timings.push(("factorize", factorize_s * 1e3));
         }
         let (body, encode_s) = encode_session(
-            self.template,
+            self.job.template,
             &record.id,
             &state.positions,
             &figures,
             &timings,
-            self.enc,
+            self.job.enc,
         )
         .map_err(|e| Failure::Keep(Error::Internal(e.to_string())))?;
-        Ok(Computed {
+        Ok(Change {
             record: state.record,
             positions: state.positions,
             rest: state.rest,
-            figures,
+            refactorized,
             factorize_s,
             solve_s,
             encode_s,
             body,
+            sketch: figures.sketch,
         })
     }
 

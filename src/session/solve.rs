@@ -3,19 +3,15 @@
 //! changed, solve, check and encode the answer. Runs on the CPU pool; the
 //! critical section around it is [`super::handles`].
 
-use std::sync::Arc;
-
 use crate::deform::{DeformError, Deformer, Layout, Method, Outcome, SolverError};
 use crate::mesh::trimesh::storable;
-use crate::mesh::TriMesh;
 
 use super::budget::FactorBudget;
-use super::encode::{encode_session, Encoding, SolveFigures};
+use super::change::Job;
+use super::encode::{encode_session, SolveFigures};
 use super::error::Location;
-use super::record::SessionRecord;
 use super::slot::Live;
 use super::spec::{constraint_error, constraints, resolve_handles, HandlesSpec, ResolvedHandle};
-use super::template::Template;
 use super::Error;
 
 /// The result of a computed (not yet acknowledged) update.
@@ -30,16 +26,9 @@ pub struct Computed {
 }
 
 /// One handle update, as the blocking job sees it.
-pub struct HandleUpdate<'a> {
-    pub template: &'a Template,
-    /// The acknowledged record and #V by 3 positions the update starts from.
-    pub record: &'a SessionRecord,
-    pub current: &'a [[f64; 3]],
-    /// The session's rest pose.
-    pub rest: &'a Arc<TriMesh>,
+pub(super) struct HandleUpdate<'a> {
+    pub job: &'a Job<'a>,
     pub spec: &'a HandlesSpec,
-    pub budget: FactorBudget<'a>,
-    pub enc: Encoding,
 }
 
 /// How a failed update leaves the engine state.
@@ -55,17 +44,27 @@ impl HandleUpdate<'_> {
     /// when `None`); it is handed back in every case but a corrupt solve, with
     /// its positions at the acknowledged ones whenever the update fails.
     pub fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Computed, Error>) {
-        let handles = match resolve_handles(&self.rest.positions, &self.record.anchors, self.spec) {
+        let handles = match resolve_handles(
+            &self.job.snap.rest.positions,
+            &self.job.snap.record.anchors,
+            self.spec,
+        ) {
             Ok(h) => h,
             Err(e) => return (live, Err(e)),
         };
-        let mut live =
-            live.unwrap_or_else(|| Live::new(self.template, self.rest, self.record, self.current));
+        let mut live = live.unwrap_or_else(|| {
+            Live::new(
+                self.job.template,
+                &self.job.snap.rest,
+                &self.job.snap.record,
+                &self.job.snap.positions,
+            )
+        });
         match self.solve_and_encode(&mut live, handles) {
             Ok(c) => (Some(live), Ok(c)),
             Err(Failure::Keep(e)) => {
                 // Nothing acknowledged: the next solve starts where this one did.
-                live.deformer.set_positions(self.current);
+                live.set_positions(&self.job.snap.positions);
                 (Some(live), Err(e))
             }
             Err(Failure::Drop(e)) => (None, Err(e)),
@@ -77,15 +76,15 @@ impl HandleUpdate<'_> {
         live: &mut Live,
         handles: Vec<ResolvedHandle>,
     ) -> Result<Computed, Failure> {
-        let method = self.record.method;
+        let method = self.job.snap.record.method;
         let mut c = constraints(
-            &self.record.anchors,
-            self.record.roi.as_deref(),
+            &self.job.snap.record.anchors,
+            self.job.snap.record.roi.as_deref(),
             &handles,
             self.spec.weight,
             method == Method::Gradient,
         );
-        if let Some(sketch) = &self.record.sketch {
+        if let Some(sketch) = &self.job.snap.record.sketch {
             sketch.apply_to(&mut c, method == Method::Gradient);
         }
         let layout = live.deformer.layout(&c).map_err(|e| {
@@ -95,11 +94,12 @@ impl HandleUpdate<'_> {
             })
         })?;
         let held = live.fit.as_ref().map_or(0, Deformer::factor_bytes);
-        let outcome = solve_within_budget(&mut live.deformer, held, &layout, &self.budget, method)
-            .map_err(Failure::Keep)?;
-        check_positions(&outcome.solution.positions, self.current.len())?;
+        let outcome =
+            solve_within_budget(&mut live.deformer, held, &layout, &self.job.budget, method)
+                .map_err(Failure::Keep)?;
+        check_positions(&outcome.solution.positions, self.job.snap.positions.len())?;
         let figures = SolveFigures {
-            revision: self.record.revision + 1,
+            revision: self.job.snap.record.revision + 1,
             refactorized: outcome.refactorized,
             energy: outcome.solution.energy.filter(|e| e.is_finite()),
             max_constraint_error: outcome.max_constraint_error,
@@ -112,12 +112,12 @@ impl HandleUpdate<'_> {
         }
         let positions = outcome.solution.positions;
         let (body, encode_s) = encode_session(
-            self.template,
-            &self.record.id,
+            self.job.template,
+            &self.job.snap.record.id,
             &positions,
             &figures,
             &timings,
-            self.enc,
+            self.job.enc,
         )
         .map_err(|e| Failure::Keep(Error::Internal(e.to_string())))?;
         Ok(Computed {
