@@ -104,6 +104,18 @@ impl CorrespondParams {
         }
     }
 
+    /// The same parameters with σ raised to at least `sigma` and the radius
+    /// scaled with it (a coarser first round of a correspond-and-deform loop
+    /// when the template starts far from the strokes). A `sigma` that is not
+    /// finite (or parameters with σ = 0) change nothing.
+    pub fn widened(self, sigma: f64) -> Self {
+        if sigma.is_finite() && sigma > self.sigma && self.sigma > 0.0 {
+            self.shrunk(sigma / self.sigma)
+        } else {
+            self
+        }
+    }
+
     fn check(&self) -> Result<(), CorrespondError> {
         let positive = [("sigma", self.sigma), ("radius", self.radius)];
         let non_negative = [
@@ -909,5 +921,24 @@ mod tests {
             },
             p
         );
+    }
+
+    #[test]
+    fn widening_raises_sigma_and_keeps_the_radius_ratio() {
+        let p = CorrespondParams::for_sketch_size(2.0);
+        let w = p.widened(0.1);
+        assert!((w.sigma - 0.1).abs() < 1e-15 && (w.radius - 0.4).abs() < 1e-15);
+        assert_eq!(
+            CorrespondParams {
+                sigma: p.sigma,
+                radius: p.radius,
+                ..w
+            },
+            p
+        );
+        // Never narrower, and a non-finite request changes nothing.
+        for s in [0.01, 0.04, f64::NAN, f64::INFINITY] {
+            assert_eq!(p.widened(s), p, "{s}");
+        }
     }
 }

@@ -36,6 +36,12 @@ pub const AUTO_WEIGHT: f64 = 0.5;
 pub const MAX_ROUNDS: usize = 8;
 /// Per round, the matching radius and σ shrink by this factor (§11.3).
 pub const SHRINK: f64 = 0.7;
+/// The first matching round's σ is at least this multiple of the fit RMS it
+/// starts from (the radius grows with it), so that parts of the outline left
+/// several RMS away by the user's pairs alone are still within reach; the
+/// rounds then shrink it by [`SHRINK`]. A sketch already close to the
+/// template keeps the sketch-size default of [`CorrespondParams`].
+pub const START_SIGMA: f64 = 1.5;
 /// Largest anchor-region radius of the gradient fit, relative to the rest
 /// mesh's bounding-box diagonal (see [`Sketch::rotation_anchors`]).
 pub const ANCHOR_RADIUS: f64 = 0.1;
@@ -378,9 +384,10 @@ pub fn fit<O, E>(
             })
             .collect();
         let pinned: std::collections::HashSet<u32> = user.iter().map(|p| p.0).collect();
-        let mut params = CorrespondParams::for_sketch_size(sketch.diagonal());
         let mut previous: Option<Vec<u32>> = None;
         let mut rms = rms_of(&positions)?;
+        let mut params =
+            CorrespondParams::for_sketch_size(sketch.diagonal()).widened(START_SIGMA * rms);
         while rounds < MAX_ROUNDS {
             let outline = extractor
                 .extract(&positions, &sketch.frame)
