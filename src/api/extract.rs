@@ -82,16 +82,99 @@ impl<S: Send + Sync> FromRequest<S> for JsonBody {
         serde_json::from_slice(&bytes).map(JsonBody).map_err(|e| {
             // JSON has no NaN/Infinity; a literal too large for f64 is the
             // only way to send a non-finite number: a 422, not a syntax error.
-            if e.to_string().starts_with("number out of range") {
-                ApiError::new(
+            if is_out_of_range(&e) {
+                let a = ApiError::new(
                     StatusCode::UNPROCESSABLE_ENTITY,
                     "non-finite",
                     format!("a number is not finite as an f64: {e}"),
-                )
+                );
+                match out_of_range_pointer(&bytes, &e) {
+                    Some(pointer) => a.field(pointer),
+                    None => a,
+                }
             } else {
                 ApiError::bad_request(format!("the body is not valid JSON: {e}"))
             }
         })
+    }
+}
+
+fn is_out_of_range(e: &serde_json::Error) -> bool {
+    e.to_string().starts_with("number out of range")
+}
+
+/// Most out-of-range literals [`out_of_range_pointer`] steps over.
+const MAX_OUT_OF_RANGE: usize = 64;
+
+/// The JSON pointer (RFC 6901) of the number literal too large for an f64
+/// that stopped the parse of `body` with `e`: the literal is replaced by a
+/// marker string (later out-of-range literals by 0) and the body parsed
+/// again, then the marker is looked for. `None` when it cannot be located.
+fn out_of_range_pointer(body: &[u8], e: &serde_json::Error) -> Option<String> {
+    // The marker as JSON text, and as the string it parses to.
+    const MARKER_JSON: &[u8] = br#""\u0000deformd-non-finite""#;
+    const MARKER: &str = "\0deformd-non-finite";
+    let mut text = body.to_vec();
+    let (mut line, mut column) = (e.line(), e.column());
+    for k in 0..MAX_OUT_OF_RANGE {
+        let (start, end) = number_at(&text, line, column)?;
+        let with: &[u8] = if k == 0 { MARKER_JSON } else { b"0" };
+        text.splice(start..end, with.iter().copied());
+        match serde_json::from_slice::<Value>(&text) {
+            Ok(v) => return find_string(&v, MARKER, &mut String::new()),
+            Err(e) if is_out_of_range(&e) => (line, column) = (e.line(), e.column()),
+            Err(_) => return None,
+        }
+    }
+    None
+}
+
+/// The byte range of the number literal that ends at or just before
+/// `column` (1-based) of `line` (1-based) of `text`.
+fn number_at(text: &[u8], line: usize, column: usize) -> Option<(usize, usize)> {
+    let line_start = if line <= 1 {
+        0
+    } else {
+        text.iter()
+            .enumerate()
+            .filter(|(_, &b)| b == b'\n')
+            .nth(line - 2)?
+            .0
+            + 1
+    };
+    let numeric = |b: u8| b.is_ascii_digit() || matches!(b, b'+' | b'-' | b'.' | b'e' | b'E');
+    let mut end = (line_start + column).min(text.len());
+    while end > line_start && !numeric(text[end - 1]) {
+        end -= 1;
+    }
+    while end < text.len() && numeric(text[end]) {
+        end += 1;
+    }
+    let mut start = end;
+    while start > 0 && numeric(text[start - 1]) {
+        start -= 1;
+    }
+    (start < end).then_some((start, end))
+}
+
+/// The pointer below `at` of the first string equal to `marker` in `v`.
+fn find_string(v: &Value, marker: &str, at: &mut String) -> Option<String> {
+    let child = |key: &str, c: &Value, at: &mut String| {
+        let len = at.len();
+        at.push('/');
+        at.push_str(&key.replace('~', "~0").replace('/', "~1"));
+        let found = find_string(c, marker, at);
+        at.truncate(len);
+        found
+    };
+    match v {
+        Value::String(s) if s == marker => Some(at.clone()),
+        Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, c)| child(&i.to_string(), c, at)),
+        Value::Object(o) => o.iter().find_map(|(k, c)| child(k, c, at)),
+        _ => None,
     }
 }
 
@@ -162,5 +245,29 @@ mod tests {
         assert!(is_json("application/json; charset=utf-8"));
         assert!(is_json("application/merge-patch+json"));
         assert!(!is_json("text/plain"));
+    }
+
+    /// The pointer of the first literal too large for an f64, wherever it is.
+    #[test]
+    fn out_of_range_numbers_are_located() {
+        let at = |body: &str| {
+            let e = serde_json::from_str::<Value>(body).unwrap_err();
+            assert!(is_out_of_range(&e), "{body}: {e}");
+            out_of_range_pointer(body.as_bytes(), &e)
+        };
+        assert_eq!(at(r#"{"a": [1, 1e999]}"#).as_deref(), Some("/a/1"));
+        assert_eq!(at(r#"{"a":[1,-1E+999,2]}"#).as_deref(), Some("/a/1"));
+        assert_eq!(at("[1e999]").as_deref(), Some("/0"));
+        assert_eq!(at("1e999").as_deref(), Some(""));
+        assert_eq!(
+            at("{\"strokes\": [\n {\"points\": [[0, 0],\n  [2e400, 1]]}]}").as_deref(),
+            Some("/strokes/0/points/1/0")
+        );
+        // The first of several, keys escaped (RFC 6901).
+        assert_eq!(
+            at(r#"{"x": 1, "a/b~c": {"k": [0, 1e999, 3e999]}, "z": -9e999}"#).as_deref(),
+            Some("/a~1b~0c/k/1")
+        );
+        assert_eq!(at(r#"{"v": 12345e99999}"#).as_deref(), Some("/v"));
     }
 }
