@@ -1508,3 +1508,33 @@ async fn sketch_refusals_name_their_field_and_change_nothing() {
     println!("{checked} refusals, each naming its field, none changing the session");
     app.stop().await;
 }
+
+/// A request that factorizes in any round of its fit says so: an automatic
+/// fit whose only accepted solve reused the factorization (the sketch of
+/// the mesh as it is, with the same pins) still factorized for the round of
+/// automatic pairs it then rejected.
+#[tokio::test]
+async fn every_factorization_of_a_fit_is_reported() {
+    let app = spawn_app().await;
+    let mesh = template_mesh(&app, "cylinder").await;
+    let case = identity_case(&mesh, &mesh.positions, View::Plane(Plane::Xy));
+    let id = open(&app, "cylinder", "arap").await;
+    let body = case.body(json!({"align": false, "fit": "arap"}));
+    let (a, v) = sketch_ok(&app, &id, "strokes", &body).await;
+    assert_eq!(v["refactorized"], true);
+    assert!(a.header("server-timing").contains("factorize;dur="));
+    let mut auto = body.clone();
+    auto["auto_correspond"] = json!(true);
+    let (a, v) = sketch_ok(&app, &id, "strokes", &auto).await;
+    let rounds = v["fit"]["rounds"].as_u64().unwrap();
+    println!(
+        "automatic fit of the mesh as it is: {rounds} rounds, refactorized {}, Server-Timing {}",
+        v["refactorized"],
+        a.header("server-timing")
+    );
+    assert!(rounds >= 2, "the automatic pairs were solved for");
+    assert_eq!(v["refactorized"], true, "the automatic round factorized");
+    assert!(a.header("server-timing").contains("factorize;dur="));
+    assert!(v["timings_ms"]["factorize"].as_f64().unwrap() > 0.0);
+    app.stop().await;
+}

@@ -336,12 +336,19 @@ impl SketchUpdate<'_> {
                 };
                 let deformer =
                     live.deformer_for(method, self.template, &state.rest, &state.positions);
+                // What every solve of the request cost: an automatic fit
+                // solves once per round, and a round it rejects still
+                // factorized and took its time.
+                let mut spent = (false, 0.0, 0.0);
                 let mut solve = |c: &crate::deform::Constraints| -> Result<_, Error> {
                     let layout = deformer.layout(c).map_err(|e| match e {
                         DeformError::Constraint(ce) => stored_constraint_error(ce),
                         e => deform_error(e, method),
                     })?;
                     let o = solve_within_budget(deformer, held, &layout, &self.budget, method)?;
+                    spent.0 |= o.refactorized;
+                    spent.1 += o.factorize_s;
+                    spent.2 += o.solve_s;
                     let p = o.solution.positions.clone();
                     Ok((o, p))
                 };
@@ -391,9 +398,7 @@ impl SketchUpdate<'_> {
                     (fitted.outcome, fitted.positions, Some(record))
                 };
                 check_positions(&positions, state.positions.len())?;
-                refactorized = outcome.refactorized;
-                factorize_s = outcome.factorize_s;
-                solve_s = outcome.solve_s;
+                (refactorized, factorize_s, solve_s) = spent;
                 energy = outcome.solution.energy.filter(|e| e.is_finite());
                 max_error = outcome.max_constraint_error;
                 iterations = outcome.solution.iterations;
