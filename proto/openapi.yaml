@@ -1348,7 +1348,7 @@ components:
           type: integer
           minimum: 0
     Smoothing:
-      description: "Stroke smoothing (thesis eq. 3.1, docs/algorithms.md §7 step 3): `iterations` passes of weight `lambda`; with `mu`, each pass is followed by one of weight `mu` (Taubin's non-shrinking λ|μ smoothing). A field left out keeps its default; the whole object left out is light smoothing (`lambda` 0.5, 2 passes)."
+      description: "Stroke smoothing (thesis eq. 3.1, docs/algorithms.md §7 step 3): `iterations` passes of weight `lambda`; with `mu`, each pass is followed by one of weight `mu` (Taubin's non-shrinking λ|μ smoothing). A field left out keeps its default; the whole object left out is light smoothing (`lambda` 0.5, 5 passes)."
       type: object
       additionalProperties: false
       properties:

@@ -235,12 +235,19 @@ impl SketchUpdate<'_> {
                 };
                 let deformer =
                     live.deformer_for(method, self.job.template, &state.rest, &state.positions);
+                // What every solve of the request cost: an automatic fit
+                // solves once per round, and a round it rejects still
+                // factorized and took its time.
+                let mut spent = (false, 0.0, 0.0);
                 let mut solve = |c: &crate::deform::Constraints| -> Result<_, Error> {
                     let layout = deformer.layout(c).map_err(|e| match e {
                         DeformError::Constraint(ce) => stored_constraint_error(ce),
                         e => deform_error(e, method),
                     })?;
                     let o = solve_within_budget(deformer, held, &layout, &self.job.budget, method)?;
+                    spent.0 |= o.refactorized;
+                    spent.1 += o.factorize_s;
+                    spent.2 += o.solve_s;
                     let p = o.solution.positions.clone();
                     Ok((o, p))
                 };
@@ -290,9 +297,7 @@ impl SketchUpdate<'_> {
                     (fitted.outcome, fitted.positions, Some(record))
                 };
                 check_positions(&positions, state.positions.len())?;
-                refactorized = outcome.refactorized;
-                factorize_s = outcome.factorize_s;
-                solve_s = outcome.solve_s;
+                (refactorized, factorize_s, solve_s) = spent;
                 energy = outcome.solution.energy.filter(|e| e.is_finite());
                 max_error = outcome.max_constraint_error;
                 iterations = outcome.solution.iterations;
@@ -303,7 +308,8 @@ impl SketchUpdate<'_> {
                 // fit "none": align only; the sketch adds no constraint.
                 fit_figures = Some(FitFigures {
                     method: Fit::None,
-                    rms: fit_rms(sketch, &state.rest, self.job.template, &state.positions),
+                    rms: fit_rms(sketch, &state.rest, self.job.template, &state.positions)
+                        .map_err(Failure::Keep)?,
                     matched: 0,
                     rounds: 0,
                 });
@@ -394,18 +400,25 @@ impl SketchUpdate<'_> {
 }
 
 /// The fit RMS of `positions` without fitting (`fit: "none"`): 0 without strokes.
-fn fit_rms(sketch: &Sketch, rest: &TriMesh, template: &Template, positions: &[[f64; 3]]) -> f64 {
+fn fit_rms(
+    sketch: &Sketch,
+    rest: &TriMesh,
+    template: &Template,
+    positions: &[[f64; 3]],
+) -> Result<f64, Error> {
     let samples = sketch.samples();
     if samples.is_empty() {
-        return 0.0;
+        return Ok(0.0);
     }
     let extractor =
         crate::sketch::contour::ContourExtractor::with_topology(rest, &template.topology);
     extractor
         .extract(positions, &sketch.frame)
-        .ok()
-        .and_then(|v| crate::sketch::contour::outline_rms(&samples, &v.outline).ok())
-        .unwrap_or(f64::NAN)
+        .map_err(SketchError::from)
+        .and_then(|v| {
+            crate::sketch::contour::outline_rms(&samples, &v.outline).map_err(SketchError::from)
+        })
+        .map_err(sketch_error)
 }
 
 /// Rows of a 3×3 matrix.
