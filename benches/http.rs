@@ -31,106 +31,21 @@
 //! the `glTF` magic and their declared length. Any failed check ends the run
 //! with exit code 1. The bench ends by itself after a fixed number of requests.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
 use std::time::Instant;
 
-use deformd::api::AppState;
-use deformd::config::Config;
-use deformd::session::Service;
 use serde_json::{json, Value};
-use tokio::sync::oneshot;
-
-/// Failures of the bench: setup, transport or a failed check.
-type BenchResult<T> = Result<T, String>;
 
 mod common;
+#[path = "common/server.rs"]
+mod server;
 use common::{data_path, median, skip_absent};
+use server::{BenchResult, Server};
 
 fn load_avg() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
         .unwrap_or_else(|_| "unknown".into())
-}
-
-/// A temporary data directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// The in-process server and a client talking to it.
-struct Server {
-    url: String,
-    client: reqwest::Client,
-    service: Arc<Service>,
-    shutdown: Option<oneshot::Sender<()>>,
-    task: Option<tokio::task::JoinHandle<()>>,
-    _dir: TempDir,
-}
-
-impl Server {
-    async fn start() -> BenchResult<Server> {
-        let dir = TempDir(std::env::temp_dir().join(format!(
-            "deformd-bench-http-{}",
-            uuid::Uuid::new_v4().simple()
-        )));
-        std::fs::create_dir_all(&dir.0).map_err(|e| format!("temp dir: {e}"))?;
-        let cfg = Config {
-            data_dir: dir.0.clone(),
-            ..Config::default()
-        };
-        let service = Service::open(Arc::new(cfg)).map_err(|e| format!("open service: {e}"))?;
-        service.load().await.map_err(|e| format!("load: {e}"))?;
-        let router = deformd::app(AppState::new(service.clone()));
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-            .await
-            .map_err(|e| format!("bind: {e}"))?;
-        let addr = listener.local_addr().map_err(|e| format!("addr: {e}"))?;
-        let (tx, rx) = oneshot::channel::<()>();
-        let svc = service.clone();
-        let task = tokio::spawn(async move {
-            let served = axum::serve(listener, router)
-                .with_graceful_shutdown(async move {
-                    let _ = rx.await;
-                    svc.start_draining();
-                })
-                .await;
-            if let Err(e) = served {
-                eprintln!("serve: {e}");
-            }
-        });
-        let client = reqwest::Client::builder()
-            .no_proxy()
-            .build()
-            .map_err(|e| format!("client: {e}"))?;
-        Ok(Server {
-            url: format!("http://{addr}"),
-            client,
-            service,
-            shutdown: Some(tx),
-            task: Some(task),
-            _dir: dir,
-        })
-    }
-
-    async fn stop(mut self) -> BenchResult<()> {
-        if let Some(tx) = self.shutdown.take() {
-            let _ = tx.send(());
-        }
-        if let Some(t) = self.task.take() {
-            t.await.map_err(|e| format!("server task: {e}"))?;
-        }
-        self.service.close().map_err(|e| format!("close: {e}"))
-    }
-
-    fn at(&self, path: &str) -> String {
-        format!("{}{}", self.url, path)
-    }
 }
 
 fn header(r: &reqwest::Response, name: &str) -> String {
@@ -589,7 +504,7 @@ async fn run() -> BenchResult<()> {
         "deformd HTTP bench: {reps} moves per row; load average {}",
         load_avg()
     );
-    let srv = Server::start().await?;
+    let srv = Server::start("http").await?;
     let mut rows = Vec::new();
     let mut result = Ok(());
     for mesh in meshes.split(',').map(str::trim).filter(|m| !m.is_empty()) {
