@@ -103,7 +103,7 @@ paths:
         The body is the raw mesh file. GLB, .gltf with embedded (data URI)
         buffers, Wavefront OBJ and OFF are read; `text/plain` and
         `application/octet-stream` are sniffed. Triangles only (polygons are
-        fan-triangulated); the vertex count is capped by `max_template_vertices`.
+        fan-triangulated); the vertex count is capped by `limits.max_vertices`.
       parameters:
         - $ref: "#/components/parameters/TemplateName"
       requestBody:
@@ -786,7 +786,7 @@ components:
           schema:
             $ref: "#/components/schemas/TemplateMeshJson"
     BadRequest:
-      description: Malformed body (not JSON, wrong JSON types, an unreadable mesh file) or a malformed parameter (`format`, `If-Match`).
+      description: Malformed body (not JSON, an unreadable mesh file; valid JSON of the wrong shape is a 422) or a malformed parameter (`format`, `If-Match`).
       content:
         application/problem+json:
           schema:
