@@ -915,3 +915,37 @@ async fn futures_statuses(app: &TestApp, ids: &[String], body: &Value) -> Vec<u1
     }
     out
 }
+
+#[tokio::test]
+async fn an_lse_fit_in_an_oblique_view_is_refused_at_the_view() {
+    let app = spawn_app().await;
+    let s = app
+        .session(json!({"template": "bar", "method": "lse", "anchors": {"box": {"min": [-1, -1, -1], "max": [1, 0.05, 1]}}}))
+        .await;
+    let id = s["id"].as_str().unwrap().to_string();
+    let before = app.state(&id).await;
+    let sketch = json!({
+        "view": {"type": "orthographic", "eye": [2, -3, 1], "target": [0, 0.5, 0], "up": [0, 0, 1]},
+        "strokes": [{"points": [[0, 0], [0.5, 0.5], [0, 1]]}],
+        "correspondences": [{"stroke": 0, "point": [0.5, 0.5], "vertex": 100}],
+        "align": false,
+        "fit": "lse"
+    });
+    let body = problem(
+        app.post_json(&format!("/v1/sessions/{id}/strokes"), &sketch)
+            .await,
+        422,
+        "unsupported-view",
+    )
+    .await;
+    assert_eq!(body["field"], "/view");
+    assert_eq!(app.state(&id).await, before);
+    // The same sketch in a plane view is served.
+    let plane = json!({"view": {"type": "plane", "plane": "xz"}, "strokes": sketch["strokes"],
+        "correspondences": sketch["correspondences"], "align": false, "fit": "lse"});
+    let r = app
+        .post_json(&format!("/v1/sessions/{id}/strokes"), &plane)
+        .await;
+    assert_eq!(r.status(), 200);
+    app.stop().await;
+}

@@ -200,6 +200,12 @@ pub(super) fn deform_error(e: DeformError, method: Method) -> Error {
             detail: c.to_string(),
             at: Some(Location::Handles),
         },
+        // A sketch the method cannot take (lse: an oblique view).
+        DeformError::Solver(SolverError::Unsupported(detail)) => Error::Invalid {
+            kind: "unsupported-view",
+            detail,
+            at: Some(Location::View),
+        },
         DeformError::Solver(s) => Error::Invalid {
             kind: "unsolvable",
             detail: match method {
