@@ -171,47 +171,11 @@ fn zero_displacement_reproduces_the_input() {
                 assert_eq!(i.node, o.node, "{name}");
                 assert_eq!(i.indices, o.indices, "{name}: indices");
                 assert_eq!(i.positions.len(), o.positions.len(), "{name}");
-                for (p, q) in i.positions.iter().zip(&o.positions) {
-                    assert!(close32(p, q, 1e-6), "{name}: {p:?} became {q:?}");
-                }
+                // Nothing moved: every stored value comes back bit for bit.
+                assert_eq!(i.positions, o.positions, "{name}: POSITION changed");
                 assert_eq!(i.uvs, o.uvs, "{name}: TEXCOORD_0 changed");
-                let normals = o.normals.as_ref().expect("NORMAL is always written");
-                assert_eq!(normals.len(), o.positions.len());
-                for n in normals {
-                    let len = n.iter().map(|c| c * c).sum::<f32>().sqrt();
-                    assert!((len - 1.0).abs() < 1e-5, "{name}: normal {n:?}");
-                }
-                assert!(!o.has_tangent);
-            }
-        }
-    }
-}
-
-#[test]
-fn rest_normals_keep_the_input_creases() {
-    for (name, bytes, f, e) in model_files() {
-        let a = Asset::import(&bytes, f, 1_000_000).unwrap();
-        let (_, input) = read_with_gltf(&bytes);
-        let (_, output) = read_with_gltf(&a.export_rest(e).unwrap());
-        for (i, o) in input.iter().zip(&output) {
-            let Some(ni) = &i.normals else { continue };
-            let no = o.normals.as_ref().unwrap();
-            let dots: Vec<f32> = ni
-                .iter()
-                .zip(no)
-                .map(|(a, b)| {
-                    let la = a.iter().map(|c| c * c).sum::<f32>().sqrt();
-                    (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / la
-                })
-                .collect();
-            let mean = dots.iter().sum::<f32>() / dots.len() as f32;
-            if name.starts_with("Box") || name.starts_with("RiggedSimple") {
-                // Flat-shaded: every stored normal is reproduced (a smooth
-                // welded normal would be 55 degrees off at a cube corner).
-                let worst = dots.iter().cloned().fold(1.0f32, f32::min);
-                assert!(worst > 0.999, "{name}: worst cos {worst}");
-            } else {
-                assert!(mean > 0.98, "{name}: mean cos {mean}");
+                assert_eq!(i.normals, o.normals, "{name}: NORMAL changed");
+                assert_eq!(i.has_tangent, o.has_tangent, "{name}: TANGENT");
             }
         }
     }
@@ -744,6 +708,19 @@ fn write_exports(dir: &Path) -> Vec<(PathBuf, Option<String>)> {
             out.push((p, Some(sample_path(&name))));
         }
     }
+    // Authored normals, tangents and a normal texture (tests/assets/authored.rs):
+    // each upload is written beside its exports, to be validated with them.
+    for (name, bytes) in assets::authored::authored_assets() {
+        let input = dir.join(format!("{name}-upload.gltf"));
+        std::fs::write(&input, &bytes).unwrap();
+        let a = Asset::import(&bytes, Format::Gltf, 1_000_000).unwrap();
+        let moved = displaced(&a, 19, 0.05);
+        for (e, ext) in [(ExportFormat::Glb, "glb"), (ExportFormat::Gltf, "gltf")] {
+            let p = dir.join(format!("{name}.{ext}"));
+            std::fs::write(&p, a.export(&moved, e).unwrap()).unwrap();
+            out.push((p, Some(input.display().to_string())));
+        }
+    }
     out
 }
 
@@ -774,11 +751,27 @@ fn khronos_validator_and_three_js_accept_every_export() {
         .collect();
     let mut all = files.clone();
     all.extend(inputs.iter().cloned());
+    all.extend(
+        exports
+            .iter()
+            .filter_map(|(_, i)| i.clone())
+            .filter(|i| !all.contains(i))
+            .collect::<Vec<_>>(),
+    );
     let reports = run_node("validate.mjs", &all);
     for (p, input) in &exports {
         let f = p.display().to_string();
         let r = &reports[&f];
         assert_eq!(r["errors"], 0, "{f}: {r}");
+        if let Some(i) = input {
+            let ri = &reports[i];
+            for k in ["errors", "warnings", "infos"] {
+                assert!(
+                    r[k].as_u64() <= ri[k].as_u64(),
+                    "{f}: more {k} than {i}: {r} vs {ri}"
+                );
+            }
+        }
         let allowed = input
             .as_ref()
             .map(|i| warning_codes(&reports[i]))
@@ -810,24 +803,6 @@ fn khronos_validator_and_three_js_accept_every_export() {
 fn asset_is_send_and_sync() {
     fn check<T: Send + Sync>() {}
     check::<Asset>();
-}
-
-/// Build a .gltf from a JSON value whose buffers are given as raw bytes.
-fn gltf_with_buffers(mut doc: Value, buffers: &[Vec<u8>]) -> Vec<u8> {
-    doc["asset"] = serde_json::json!({"version": "2.0"});
-    doc["buffers"] = buffers
-        .iter()
-        .map(|b| {
-            serde_json::json!({"byteLength": b.len(), "uri": format!(
-                "data:application/octet-stream;base64,{}",
-                base64::engine::general_purpose::STANDARD.encode(b))})
-        })
-        .collect();
-    serde_json::to_vec(&doc).unwrap()
-}
-
-fn f32_bytes(v: &[f32]) -> Vec<u8> {
-    bytemuck::cast_slice(v).to_vec()
 }
 
 #[test]
@@ -898,16 +873,23 @@ fn shared_accessors_strips_tangents_sparse_and_multiple_buffers() {
             "buffers merged"
         );
         assert_eq!(drawn.len(), 3);
-        assert!(drawn.iter().all(|d| !d.has_tangent), "TANGENT dropped");
+        // The strip keeps its TANGENT (turned with the deformation); no
+        // primitive gains a NORMAL the upload did not have.
+        let tangents: Vec<bool> = drawn.iter().map(|d| d.has_tangent).collect();
+        assert_eq!(tangents, [true, false, false], "TANGENT kept where it was");
+        assert!(drawn.iter().all(|d| d.normals.is_none()), "no NORMAL added");
         assert_eq!(json["meshes"][0]["primitives"][0]["mode"], 5);
         // The shared POSITION accessor cannot hold both nodes' local data.
         let p0 = &json["meshes"][0]["primitives"][0]["attributes"]["POSITION"];
         let p1 = &json["meshes"][1]["primitives"][0]["attributes"]["POSITION"];
         assert_ne!(p0, p1);
+        // The sparse accessor gains a base view and keeps its substitutes
+        // (rewritten), so no bufferView is left unused.
         assert!(
-            json["accessors"][3].get("sparse").is_none(),
-            "written dense"
+            json["accessors"][3].get("bufferView").is_some(),
+            "base view"
         );
+        assert!(json["accessors"][3].get("sparse").is_some(), "still sparse");
         if std::env::var_os("DEFORMD_KEEP_EXPORTS").is_some() {
             std::fs::write(
                 std::env::temp_dir().join(format!("deformd-shared.{f:?}")),

@@ -503,7 +503,13 @@ fn check_document(up: &Upload, out: &Doc, what: &str) {
             assert_eq!(pa.len(), pb.len(), "{what}: primitives of mesh {m}");
             for (x, y) in pa.iter().zip(pb) {
                 assert_eq!(primitive_shape(x), primitive_shape(y), "{what}: primitive");
-                assert!(y["attributes"].get("NORMAL").is_some(), "{what}: NORMAL");
+                for sem in ["NORMAL", "TANGENT"] {
+                    assert_eq!(
+                        x["attributes"].get(sem).is_some(),
+                        y["attributes"].get(sem).is_some(),
+                        "{what}: {sem} only where the upload has it"
+                    );
+                }
                 assert_eq!(
                     x.get("indices").is_some(),
                     y.get("indices").is_some(),
@@ -544,7 +550,7 @@ fn check_document(up: &Upload, out: &Doc, what: &str) {
     }
 }
 
-/// Per-primitive fidelity: counts, indices, kept attributes, NORMAL, exact
+/// Per-primitive fidelity: counts, indices, kept attributes, NORMAL/TANGENT, exact
 /// POSITION bounds, world positions equal to `solver` (the service's #W
 /// solver positions), seams closed; at rest also the node-local positions.
 fn check_primitives(up: &Upload, out: &Doc, what: &str, solver: &[[f64; 3]], at_rest: bool) {
@@ -565,10 +571,16 @@ fn check_primitives(up: &Upload, out: &Doc, what: &str, solver: &[[f64; 3]], at_
         assert_eq!(a.joints, b.joints, "{w}: JOINTS_0");
         assert_eq!(a.weights, b.weights, "{w}: WEIGHTS_0");
         assert_eq!(a.others, b.others, "{w}: other attributes");
-        assert!(!b.tangent, "{w}: TANGENT is dropped (gltf_export.rs)");
-        let normals = b.normals.as_ref().expect("NORMAL written");
-        assert_eq!(normals.len(), b.positions.len(), "{w}: NORMAL count");
-        for n in normals {
+        assert_eq!(a.tangent, b.tangent, "{w}: TANGENT kept where it was");
+        assert_eq!(
+            a.normals.is_some(),
+            b.normals.is_some(),
+            "{w}: NORMAL where it was"
+        );
+        if at_rest {
+            assert_eq!(a.normals, b.normals, "{w}: NORMAL at rest is the upload's");
+        }
+        for n in b.normals.iter().flatten() {
             let len = n.iter().map(|c| c * c).sum::<f32>().sqrt();
             assert!((len - 1.0).abs() < 1e-4, "{w}: normal {n:?}");
         }

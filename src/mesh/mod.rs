@@ -3,6 +3,7 @@
 
 pub mod io;
 pub mod normals;
+pub mod rotation;
 pub mod templates;
 pub mod topology;
 pub mod trimesh;

@@ -16,6 +16,10 @@ use std::process::Command;
 
 use serde_json::Value;
 
+pub mod authored;
+#[allow(unused_imports)] // not every test file that includes this module builds assets
+pub use authored::{f32_bytes, gltf_with_buffers};
+
 /// (file stem, welded solver vertices, triangles), from the table of
 /// tests/data/gltf/SOURCES.md.
 /// SimpleMeshes is the documented exception: its one mesh is instanced by

@@ -10,7 +10,8 @@
 //!   default-scene node.
 //!
 //! So there is a single exporter ([`gltf_export`](super::gltf_export)): it
-//! writes the *same* document back with new POSITION and NORMAL data.
+//! writes the *same* document back with new POSITION, NORMAL and TANGENT
+//! data ([`Shading`] says where normals come from).
 //!
 //! The solver mesh ([`Asset::mesh`]) is in world space (node transforms
 //! applied), f64, with one vertex per distinct position in order of first
@@ -25,13 +26,14 @@ use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 use serde_json::Value;
 
 use super::error::{ExportError, ImportError};
-use super::gltf_export;
+use super::frames;
+use super::gltf_export::{self, Attribute, PrimAttributes};
 use super::gltf_import;
 use super::surface::Surface;
 use crate::media;
 use crate::mesh::normals::vertex_normals;
 use crate::mesh::weld::weld;
-use crate::mesh::TriMesh;
+use crate::mesh::{Topology, TriMesh};
 
 /// An input file format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -191,28 +193,36 @@ pub(crate) struct PrimInstance {
     pub identity: bool,
     /// #G glTF vertex of this primitive -> welded solver vertex.
     pub to_welded: Vec<u32>,
-    /// #G glTF vertex -> normal group (see [`NormalGroups`]); empty when the
-    /// groups are the welded vertices themselves (then `to_welded` is used).
-    pub to_group: Vec<u32>,
+    /// What the primitive stores at rest.
+    pub rest: RestAttributes,
 }
 
-/// Smoothing groups for exported normals: welded vertices split where the
-/// *input* normals had a crease (twins whose stored normals differ by more
-/// than [`CREASE_COS`]), so hard edges stay hard (Box, Duck's beak) while UV
-/// seams with one normal stay smooth. Normals are the area-weighted
-/// [`vertex_normals`] of the "group mesh": one vertex per group at its welded
-/// position, the glTF triangles over groups.
+/// A primitive instance's vertex data as stored (local space, f32): written
+/// back bit for bit where nothing moved, and the authored frames that
+/// [`frames`](super::frames) turns where something did.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct RestAttributes {
+    /// #G positions.
+    pub positions: Vec<[f32; 3]>,
+    /// #G normals, when the primitive has NORMAL.
+    pub normals: Option<Vec<[f32; 3]>>,
+    /// #G tangents (xyz, handedness w), when the primitive has TANGENT.
+    pub tangents: Option<Vec<[f32; 4]>>,
+}
+
+/// Where exported normals come from.
 #[derive(Debug, Clone)]
-pub(crate) struct NormalGroups {
-    /// #N group -> welded vertex.
-    pub to_welded: Vec<u32>,
-    /// #T' triangles over groups (collapsed ones dropped).
-    pub triangles: Vec<[u32; 3]>,
+enum Shading {
+    /// Area-weighted normals of the deformed welded mesh, recomputed on
+    /// every export (built-in templates, OBJ, OFF: they have no authored
+    /// normals; every glTF vertex of a welded vertex gets its normal).
+    Smooth,
+    /// The glTF's own NORMAL and TANGENT, turned with the local rotation of
+    /// the deformation ([`frames`](super::frames)); a primitive without
+    /// NORMAL gets none. The one-rings come from this topology of the
+    /// welded mesh.
+    Authored(Box<Topology>),
 }
-
-/// Two stored normals of one welded vertex belong to the same smoothing
-/// group when their cosine is at least this (about 8 degrees).
-const CREASE_COS: f32 = 0.99;
 
 impl PrimInstance {
     /// World -> local for a point.
@@ -222,6 +232,16 @@ impl PrimInstance {
         }
         let v = self.world_inv * Vector4::new(p[0], p[1], p[2], 1.0);
         [v[0], v[1], v[2]]
+    }
+
+    /// How this instance's stored normals and tangents turn with a
+    /// world-space rotation (through its node transform).
+    fn frame_transform(&self) -> frames::FrameTransform {
+        frames::FrameTransform::new((!self.identity).then(|| {
+            let l: Matrix3<f64> = self.world.fixed_view::<3, 3>(0, 0).into_owned();
+            let l_inv: Matrix3<f64> = self.world_inv.fixed_view::<3, 3>(0, 0).into_owned();
+            (l, l_inv)
+        }))
     }
 
     /// World -> local for a normal: the transpose of the linear part of the
@@ -251,8 +271,7 @@ pub struct Asset {
     prims: Vec<PrimInstance>,
     mesh: TriMesh,
     degenerate: usize,
-    /// None: one smoothing group per welded vertex.
-    groups: Option<NormalGroups>,
+    shading: Shading,
 }
 
 impl Asset {
@@ -282,14 +301,18 @@ impl Asset {
         let positions: Vec<[f32; 3]> = mesh.positions.iter().map(|p| p.map(|c| c as f32)).collect();
         let normals = gltf_export::normals_f32(&vertex_normals(&mesh.positions, &mesh.triangles));
         let doc = gltf_export::single_primitive(&positions, &normals, None, &mesh.triangles);
-        let prims = vec![identity_instance((0..mesh.vertex_count() as u32).collect())];
+        let prims = vec![identity_instance(
+            (0..mesh.vertex_count() as u32).collect(),
+            positions,
+            normals,
+        )];
         let degenerate = count_zero_area(&mesh);
         Asset {
             doc,
             prims,
             mesh,
             degenerate,
-            groups: None,
+            shading: Shading::Smooth,
         }
     }
 
@@ -377,19 +400,20 @@ impl Asset {
             .iter()
             .map(|&w| welded_normals[w as usize])
             .collect();
+        let gl_normals = gltf_export::normals_f32(&gl_normals);
         let doc = gltf_export::single_primitive(
             &gl_positions,
-            &gltf_export::normals_f32(&gl_normals),
+            &gl_normals,
             gl_uv.as_deref(),
             &gl_triangles,
         );
         let degenerate = dropped + count_zero_area(&mesh);
         Ok(Asset {
             doc,
-            prims: vec![identity_instance(to_welded)],
+            prims: vec![identity_instance(to_welded, gl_positions, gl_normals)],
             mesh,
             degenerate,
-            groups: None,
+            shading: Shading::Smooth,
         })
     }
 
@@ -400,59 +424,30 @@ impl Asset {
         let welded = weld_by_transform(&prims);
         let mut instances = Vec::with_capacity(prims.len());
         let mut triangles = Vec::new();
-        // Smoothing groups: per welded vertex, the stored normals seen so far.
-        let mut clusters: Vec<Vec<(Option<[f32; 3]>, u32)>> =
-            vec![Vec::new(); welded.positions.len()];
-        let mut group_to_welded = Vec::new();
-        let mut group_triangles = Vec::new();
         let mut base = 0usize;
         for p in prims {
             let n = p.local_positions.len();
             let map = welded.original_to_welded[base..base + n].to_vec();
-            let mut to_group = Vec::with_capacity(n);
-            for (k, &w) in map.iter().enumerate() {
-                let normal = p.local_normals.as_ref().and_then(|ns| unit(ns[k]));
-                let slot = &mut clusters[w as usize];
-                let found = slot.iter().find(|(c, _)| match (c, &normal) {
-                    (None, None) => true,
-                    (Some(a), Some(b)) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= CREASE_COS,
-                    _ => false,
-                });
-                let g = match found {
-                    Some(&(_, g)) => g,
-                    None => {
-                        group_to_welded.push(w);
-                        let g = (group_to_welded.len() - 1) as u32;
-                        slot.push((normal, g));
-                        g
-                    }
-                };
-                to_group.push(g);
-            }
-            for t in &p.triangles {
-                let wt = t.map(|v| map[v as usize]);
-                triangles.push(wt);
-                if wt[0] != wt[1] && wt[1] != wt[2] && wt[0] != wt[2] {
-                    group_triangles.push(t.map(|v| to_group[v as usize]));
-                }
-            }
+            triangles.extend(p.triangles.iter().map(|t| t.map(|v| map[v as usize])));
             let mut inst = p.instance;
             inst.to_welded = map;
-            inst.to_group = to_group;
+            inst.rest = RestAttributes {
+                positions: p.local_positions,
+                normals: p.local_normals,
+                tangents: p.local_tangents,
+            };
             instances.push(inst);
             base += n;
         }
         let (mesh, dropped) = solver_mesh(welded.positions, triangles)?;
         let degenerate = dropped + count_zero_area(&mesh);
+        let shading = Shading::Authored(Box::new(Topology::build(&mesh)));
         Ok(Asset {
             doc,
             prims: instances,
             mesh,
             degenerate,
-            groups: Some(NormalGroups {
-                to_welded: group_to_welded,
-                triangles: group_triangles,
-            }),
+            shading,
         })
     }
 
@@ -474,7 +469,9 @@ impl Asset {
     }
 
     /// Write the asset with new solver positions (#W by 3, world space, one
-    /// per welded vertex) and recomputed normals.
+    /// per welded vertex): POSITION in each node's local space, NORMAL and
+    /// TANGENT as [`Shading`] says. Vertices that did not move keep their
+    /// stored f32 values exactly.
     pub fn export(
         &self,
         positions: &[[f64; 3]],
@@ -486,15 +483,26 @@ impl Asset {
                 got: positions.len(),
             });
         }
-        let normals = match &self.groups {
-            None => vertex_normals(positions, &self.mesh.triangles),
-            Some(g) => {
-                let at: Vec<[f64; 3]> =
-                    g.to_welded.iter().map(|&w| positions[w as usize]).collect();
-                vertex_normals(&at, &g.triangles)
-            }
+        let moved: Vec<bool> = positions
+            .iter()
+            .zip(&self.mesh.positions)
+            .map(|(x, rest)| x != rest)
+            .collect();
+        let frames = match &self.shading {
+            Shading::Smooth => Frames::Smooth(vertex_normals(positions, &self.mesh.triangles)),
+            Shading::Authored(topology) => Frames::Turned(frames::vertex_rotations(
+                &self.mesh.positions,
+                positions,
+                &moved,
+                topology,
+            )),
         };
-        gltf_export::write(&self.doc, &self.prims, positions, &normals, format)
+        let attributes = self
+            .prims
+            .iter()
+            .map(|p| prim_attributes(p, positions, &moved, &frames))
+            .collect::<Result<Vec<_>, _>>()?;
+        gltf_export::write(&self.doc, &self.prims, &attributes, format)
     }
 
     /// Write the asset at rest (the solver positions of the import).
@@ -545,7 +553,11 @@ fn weld_by_transform(prims: &[gltf_import::ImportedPrim]) -> crate::mesh::Welded
 
 /// A primitive instance with the identity transform (node 0, mesh 0,
 /// primitive 0), as built by [`gltf_export::single_primitive`].
-fn identity_instance(to_welded: Vec<u32>) -> PrimInstance {
+fn identity_instance(
+    to_welded: Vec<u32>,
+    positions: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+) -> PrimInstance {
     PrimInstance {
         node: 0,
         mesh: 0,
@@ -555,14 +567,88 @@ fn identity_instance(to_welded: Vec<u32>) -> PrimInstance {
         world_inv: Matrix4::identity(),
         identity: true,
         to_welded,
-        to_group: Vec::new(),
+        rest: RestAttributes {
+            positions,
+            normals: Some(normals),
+            tangents: None,
+        },
     }
 }
 
-/// `v` scaled to unit length, None when zero or not finite.
-fn unit(v: [f32; 3]) -> Option<[f32; 3]> {
-    let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    (len > 0.0 && len.is_finite()).then(|| v.map(|c| c / len))
+/// The normals an export writes, per welded vertex.
+enum Frames {
+    /// World-space unit normals ([`Shading::Smooth`]).
+    Smooth(Vec<[f64; 3]>),
+    /// World-space rotations of the stored frames ([`Shading::Authored`]).
+    Turned(Vec<Option<Matrix3<f64>>>),
+}
+
+/// One primitive instance's POSITION, NORMAL and TANGENT for an export
+/// (local space), each flagged unchanged when equal to what is stored.
+fn prim_attributes(
+    p: &PrimInstance,
+    positions: &[[f64; 3]],
+    moved: &[bool],
+    frames: &Frames,
+) -> Result<PrimAttributes, ExportError> {
+    let welded = |k: usize| p.to_welded[k] as usize;
+    let mut local = Vec::with_capacity(p.to_welded.len());
+    for (k, stored) in p.rest.positions.iter().enumerate() {
+        let w = welded(k);
+        if !moved[w] {
+            local.push(*stored);
+            continue;
+        }
+        let l = p.to_local_point(&positions[w]).map(|c| c as f32);
+        if l.iter().any(|c| !c.is_finite()) {
+            return Err(ExportError::Serialize(format!(
+                "vertex {w} is outside the f32 range in local space"
+            )));
+        }
+        local.push(l);
+    }
+    let position = Attribute::new(local, &p.rest.positions);
+    let (normal, tangent) = match frames {
+        Frames::Smooth(normals) => {
+            let n: Vec<[f64; 3]> = p
+                .to_welded
+                .iter()
+                .map(|&w| p.to_local_normal(&normals[w as usize]))
+                .collect();
+            let n = gltf_export::normals_f32(&n);
+            let normal = match &p.rest.normals {
+                Some(stored) => Attribute::new(n, stored),
+                None => Attribute::changed(n),
+            };
+            (Some(normal), None)
+        }
+        Frames::Turned(rotations) => {
+            let turn = p.frame_transform();
+            let r = |k: usize| rotations[welded(k)].as_ref();
+            let normal = p.rest.normals.as_ref().map(|stored| {
+                let n = stored
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &n)| turn.normal(n, r(k)))
+                    .collect();
+                Attribute::new(n, stored)
+            });
+            let tangent = p.rest.tangents.as_ref().map(|stored| {
+                let t = stored
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &t)| turn.tangent(t, r(k)))
+                    .collect();
+                Attribute::new(t, stored)
+            });
+            (normal, tangent)
+        }
+    };
+    Ok(PrimAttributes {
+        position,
+        normal,
+        tangent,
+    })
 }
 
 /// Drop triangles with a repeated (welded) index; returns the validated mesh

@@ -1,5 +1,5 @@
 //! glTF 2.0 export: the *same* document as imported (or as built for a
-//! template / OBJ / OFF), with new POSITION and recomputed NORMAL data.
+//! template / OBJ / OFF), with new POSITION, NORMAL and TANGENT data.
 //!
 //! # Why a `serde_json::Value` and not gltf-json's typed `Root`
 //! The typed model drops what it does not know (unknown extensions, some
@@ -27,25 +27,22 @@
 //! * two writers of one accessor with different data (a POSITION accessor
 //!   shared by primitives under different nodes) also get a new accessor.
 //!
-//! Positions go back in each node's local space (inverse world matrix);
-//! normals are area-weighted normals of the deformed welded mesh, split only
-//! where the input's stored normals had a crease (smoothing groups, see
-//! `asset::NormalGroups`: a UV-seam vertex and its twin agree, a flat-shaded
-//! box stays flat), taken to local space with the transpose of the world
-//! matrix's linear part and renormalised.
-//! A primitive without NORMAL gets one. POSITION always gets exact `min`/`max`
-//! computed from the f32 values written; NORMAL keeps `min`/`max` only when it
-//! had them (recomputed).
-//!
-//! **TANGENT is dropped** from every exported primitive: the stored tangents
-//! belong to the rest shape, stale tangents shade worse than none, and
-//! renderers (three.js) and the validator accept their absence (MikkTSpace
-//! tangents are derived by the client when a normal map needs them).
+//! The values come from the asset ([`PrimAttributes`]): positions in each
+//! node's local space, the upload's own NORMAL and TANGENT turned with the
+//! deformation (`frames.rs`) or recomputed normals for OBJ / OFF / built-in
+//! templates. An attribute equal bit for bit to what the upload stores is
+//! left untouched (its accessor, bounds and bytes), so an answer at zero
+//! displacement is the upload's geometry; a primitive gets no attribute it
+//! did not have. A sparse accessor rewritten keeps its substitutes (rewritten
+//! with the same values), so its index and value views stay in use.
+//! POSITION always gets exact `min`/`max` computed from the f32 values
+//! written; NORMAL and TANGENT keep `min`/`max` only when they had them
+//! (recomputed).
 //!
 //! **Instancing:** a mesh used by several nodes is separate world-space
 //! geometry for the solver per node. The first instance keeps the original
 //! mesh; each further node gets a copy of the mesh (same name, materials,
-//! other attributes shared) whose POSITION/NORMAL point to new accessors.
+//! other attributes shared) whose moved attributes point to new accessors.
 //!
 //! Output: GLB (one BIN chunk holding buffer 0, via [`gltf::binary::Glb`])
 //! or `.gltf` with buffer 0 embedded as a base64 data URI. In GLB output,
@@ -402,8 +399,9 @@ struct Writer<'a> {
     bin: Vec<u8>,
     uses: &'a HashMap<usize, Vec<Use>>,
     footprints: &'a [Footprint],
-    /// Accessor -> the data already written into it by this export.
-    written: HashMap<usize, Vec<[f32; 3]>>,
+    /// Accessor -> the data (bytes) it holds for this export: written into
+    /// it, or claimed unchanged by a primitive that keeps it.
+    written: HashMap<usize, Vec<u8>>,
     /// Node -> its mesh copy (further instances of an instanced mesh).
     node_copy: HashMap<usize, usize>,
 }
@@ -479,12 +477,13 @@ impl<'a> Writer<'a> {
             .is_some_and(|u| u.iter().all(|x| *x == Use::Attribute(semantic.to_string())))
     }
 
-    /// The in-place layout of accessor `a` for `n` FLOAT VEC3 elements, if
-    /// its bytes can be overwritten without touching any other data.
-    fn in_place(&self, a: usize, n: usize) -> Option<Layout> {
+    /// The in-place layout of accessor `a` for `n` FLOAT elements of `kind`,
+    /// if its bytes can be overwritten without touching any other data.
+    fn in_place(&self, a: usize, n: usize, kind: Kind) -> Option<Layout> {
+        let size = kind.size();
         let acc = self.json.get("accessors")?.get(a)?;
         if acc.get("componentType")?.as_u64()? != FLOAT
-            || acc.get("type")?.as_str()? != "VEC3"
+            || acc.get("type")?.as_str()? != kind.name()
             || get_usize(acc, "count")? != n
             || n == 0
         {
@@ -495,15 +494,15 @@ impl<'a> Writer<'a> {
         if get_usize(view, "buffer")? != 0 {
             return None;
         }
-        let stride = get_usize(view, "byteStride").unwrap_or(12);
+        let stride = get_usize(view, "byteStride").unwrap_or(size);
         let acc_off = get_usize(acc, "byteOffset").unwrap_or(0);
         let view_off = get_usize(view, "byteOffset").unwrap_or(0);
         let view_len = get_usize(view, "byteLength")?;
         let rel_end = acc_off
             .checked_add((n - 1).checked_mul(stride)?)?
-            .checked_add(12)?;
+            .checked_add(size)?;
         let start = view_off.checked_add(acc_off)?;
-        if stride < 12 || rel_end > view_len || view_off.checked_add(rel_end)? > self.bin.len() {
+        if stride < size || rel_end > view_len || view_off.checked_add(rel_end)? > self.bin.len() {
             return None;
         }
         if !start.is_multiple_of(4) || !stride.is_multiple_of(4) {
@@ -517,7 +516,7 @@ impl<'a> Writer<'a> {
                 !strided || f.elem == usize::MAX || {
                     let a0 = acc_off % stride;
                     let b0 = f.start % stride;
-                    (b0 + stride - a0) % stride < 12 || (a0 + stride - b0) % stride < f.elem
+                    (b0 + stride - a0) % stride < size || (a0 + stride - b0) % stride < f.elem
                 }
             }
         });
@@ -552,10 +551,64 @@ impl<'a> Writer<'a> {
         }
     }
 
-    /// Append `data` as a new tightly packed bufferView; returns its index.
-    fn append_view(&mut self, data: &[[f32; 3]]) -> Result<usize, ExportError> {
-        let off = push_bytes(&mut self.bin, bytemuck::cast_slice(data));
-        let view = view_json(off, data.len() * 12, Some(ARRAY_BUFFER));
+    /// For a sparse accessor `a` whose dense data (`data`, elements of
+    /// `size` bytes) is being written over its base view: write the same
+    /// values into its sparse substitutes, so the accessor still decodes to
+    /// `data`. False (nothing written) when it has no sparse part or its
+    /// parts are not readable and writable as such.
+    fn rewrite_sparse_values(&mut self, a: usize, data: &[u8], size: usize) -> bool {
+        let Some(places) = self.sparse_places(a, data.len() / size, size) else {
+            return false;
+        };
+        for (index, at) in places {
+            self.bin[at..at + size].copy_from_slice(&data[index * size..(index + 1) * size]);
+        }
+        true
+    }
+
+    /// (element index, absolute byte offset of its substitute) for every
+    /// sparse substitute of accessor `a` with `count` elements of `size`
+    /// bytes, when the indices are in range and the values lie in buffer 0.
+    fn sparse_places(&self, a: usize, count: usize, size: usize) -> Option<Vec<(usize, usize)>> {
+        let acc = self.json.get("accessors")?.get(a)?;
+        let sparse = acc.get("sparse")?;
+        let n = get_usize(sparse, "count")?;
+        let absolute = |part: &Value| -> Option<usize> {
+            let view = self
+                .json
+                .get("bufferViews")?
+                .get(get_usize(part, "bufferView")?)?;
+            (get_usize(view, "buffer")? == 0).then_some(())?;
+            get_usize(view, "byteOffset")
+                .unwrap_or(0)
+                .checked_add(get_usize(part, "byteOffset").unwrap_or(0))
+        };
+        let ix = sparse.get("indices")?;
+        let width = component_size(ix.get("componentType")?.as_u64()?);
+        let ix_start = absolute(ix)?;
+        let values_start = absolute(sparse.get("values")?)?;
+        let ix_end = ix_start.checked_add(n.checked_mul(width)?)?;
+        let values_end = values_start.checked_add(n.checked_mul(size)?)?;
+        if ix_end > self.bin.len() || values_end > self.bin.len() {
+            return None;
+        }
+        (0..n)
+            .map(|k| {
+                let b = &self.bin[ix_start + k * width..ix_start + (k + 1) * width];
+                let index = match width {
+                    1 => usize::from(b[0]),
+                    2 => usize::from(u16::from_le_bytes([b[0], b[1]])),
+                    _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize,
+                };
+                (index < count).then_some((index, values_start + k * size))
+            })
+            .collect()
+    }
+
+    /// Append `bytes` as a new tightly packed bufferView; returns its index.
+    fn append_view(&mut self, bytes: &[u8]) -> Result<usize, ExportError> {
+        let off = push_bytes(&mut self.bin, bytes);
+        let view = view_json(off, bytes.len(), Some(ARRAY_BUFFER));
         let views = self.array_mut("bufferViews")?;
         views.push(view);
         Ok(views.len() - 1)
@@ -568,48 +621,76 @@ impl<'a> Writer<'a> {
             .ok_or_else(|| ExportError::Serialize(format!("accessor {a} missing")))
     }
 
-    /// Bind `data` (#G by 3, local space) to `semantic` of a primitive.
-    fn set_attribute(
+    /// Bind `attribute` (#G elements, local space) to `semantic` of a
+    /// primitive (see the module doc for in place / re-pointed / new). An
+    /// unchanged attribute keeps its accessor untouched unless another
+    /// writer of this export changed that accessor's data.
+    fn set_attribute<T: bytemuck::Pod>(
         &mut self,
         mesh: usize,
         prim: usize,
         semantic: &str,
-        data: &[[f32; 3]],
+        attribute: &Attribute<T>,
         fresh: bool,
     ) -> Result<(), ExportError> {
+        let kind = Kind::of::<T>();
+        let data = bytemuck::cast_slice::<T, u8>(&attribute.data);
+        let count = attribute.data.len();
         let with_bounds = semantic == "POSITION";
         let current = self
             .attributes_mut(mesh, prim)?
             .get(semantic)
             .and_then(Value::as_u64)
             .and_then(|u| usize::try_from(u).ok());
-        if let Some(a) = current.filter(|&a| !fresh && self.exclusive(a, semantic)) {
+        if let Some(a) = current.filter(|_| attribute.unchanged) {
+            // The accessor holds these values already, unless this export
+            // has rewritten it for another primitive. Only exclusive
+            // accessors are ever rewritten, so a shared one is kept as is.
+            match self.written.get(&a) {
+                Some(prev) if prev.as_slice() != data => {} // new accessor below
+                Some(_) => return Ok(()),
+                None => {
+                    if self.exclusive(a, semantic) {
+                        self.written.insert(a, data.to_vec());
+                    }
+                    return Ok(());
+                }
+            }
+        } else if let Some(a) = current.filter(|&a| !fresh && self.exclusive(a, semantic)) {
             match self.written.get(&a) {
                 Some(prev) if prev.as_slice() == data => return Ok(()),
                 Some(_) => {} // conflicting writer: new accessor below
                 None => {
-                    if let Some(l) = self.in_place(a, data.len()) {
-                        for (i, v) in data.iter().enumerate() {
+                    if let Some(l) = self.in_place(a, count, kind) {
+                        let size = kind.size();
+                        for (i, v) in data.chunks_exact(size).enumerate() {
                             let at = l.start + i * l.stride;
-                            self.bin[at..at + 12].copy_from_slice(bytemuck::cast_slice(v));
+                            self.bin[at..at + size].copy_from_slice(v);
                         }
+                        // A sparse accessor stays sparse, its substitutes
+                        // rewritten too, so its index and value views stay
+                        // in use; where they cannot be, it becomes dense.
+                        let kept_sparse = self.rewrite_sparse_values(a, data, kind.size());
                         let acc = self.accessor_mut(a)?;
-                        let was_sparse = acc.remove("sparse").is_some();
-                        update_bounds(acc, data, with_bounds);
+                        let was_sparse = !kept_sparse && acc.remove("sparse").is_some();
+                        update_bounds(acc, attribute, with_bounds);
                         if was_sparse {
                             self.mark_vertex_view(a);
                         }
                     } else {
                         let v = self.append_view(data)?;
+                        let kept_sparse = self.rewrite_sparse_values(a, data, kind.size());
                         let acc = self.accessor_mut(a)?;
-                        acc.remove("sparse");
+                        if !kept_sparse {
+                            acc.remove("sparse");
+                        }
                         acc.remove("byteOffset");
                         acc.remove("normalized");
                         acc.insert("bufferView".into(), json!(v));
                         acc.insert("componentType".into(), json!(FLOAT));
-                        acc.insert("type".into(), json!("VEC3"));
-                        acc.insert("count".into(), json!(data.len()));
-                        update_bounds(acc, data, with_bounds);
+                        acc.insert("type".into(), json!(kind.name()));
+                        acc.insert("count".into(), json!(count));
+                        update_bounds(acc, attribute, with_bounds);
                     }
                     self.written.insert(a, data.to_vec());
                     return Ok(());
@@ -620,9 +701,9 @@ impl<'a> Writer<'a> {
         let mut acc = Map::new();
         acc.insert("bufferView".into(), json!(v));
         acc.insert("componentType".into(), json!(FLOAT));
-        acc.insert("count".into(), json!(data.len()));
-        acc.insert("type".into(), json!("VEC3"));
-        update_bounds(&mut acc, data, with_bounds);
+        acc.insert("count".into(), json!(count));
+        acc.insert("type".into(), json!(kind.name()));
+        update_bounds(&mut acc, attribute, with_bounds);
         let accessors = self.array_mut("accessors")?;
         accessors.push(Value::Object(acc));
         let a = accessors.len() - 1;
@@ -632,59 +713,116 @@ impl<'a> Writer<'a> {
     }
 }
 
+/// The FLOAT accessor types the exporter writes.
+#[derive(Debug, Clone, Copy)]
+enum Kind {
+    Vec3,
+    Vec4,
+}
+
+impl Kind {
+    fn of<T>() -> Kind {
+        if std::mem::size_of::<T>() == 16 {
+            Kind::Vec4
+        } else {
+            Kind::Vec3
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Vec3 => "VEC3",
+            Kind::Vec4 => "VEC4",
+        }
+    }
+
+    /// Bytes per element.
+    fn size(self) -> usize {
+        match self {
+            Kind::Vec3 => 12,
+            Kind::Vec4 => 16,
+        }
+    }
+}
+
+/// The values of one vertex attribute of one primitive for an export.
+pub(crate) struct Attribute<T> {
+    /// #G elements, local space.
+    pub data: Vec<T>,
+    /// Equal, bit for bit, to what the upload stores for the primitive.
+    pub unchanged: bool,
+}
+
+impl<T: PartialEq + bytemuck::Pod> Attribute<T> {
+    /// `data`, compared bit for bit with the `stored` values.
+    pub fn new(data: Vec<T>, stored: &[T]) -> Attribute<T> {
+        let unchanged =
+            bytemuck::cast_slice::<T, u8>(&data) == bytemuck::cast_slice::<T, u8>(stored);
+        Attribute { data, unchanged }
+    }
+
+    /// `data` the upload does not have.
+    pub fn changed(data: Vec<T>) -> Attribute<T> {
+        Attribute {
+            data,
+            unchanged: false,
+        }
+    }
+}
+
+/// What one primitive instance writes: POSITION, and NORMAL / TANGENT where
+/// it has them.
+pub(crate) struct PrimAttributes {
+    pub position: Attribute<[f32; 3]>,
+    pub normal: Option<Attribute<[f32; 3]>>,
+    pub tangent: Option<Attribute<[f32; 4]>>,
+}
+
 /// Set exact `min`/`max` from the f32 data (always when `force`, otherwise
 /// only if the accessor already declared them).
-fn update_bounds(acc: &mut Map<String, Value>, data: &[[f32; 3]], force: bool) {
+fn update_bounds<T: bytemuck::Pod>(
+    acc: &mut Map<String, Value>,
+    attribute: &Attribute<T>,
+    force: bool,
+) {
     if force || acc.contains_key("min") || acc.contains_key("max") {
-        let (min, max) = bounds(data);
+        let flat: &[f32] = bytemuck::cast_slice(&attribute.data);
+        let n = Kind::of::<T>().size() / 4;
+        let mut min = vec![f32::INFINITY; n];
+        let mut max = vec![f32::NEG_INFINITY; n];
+        for v in flat.chunks_exact(n) {
+            for k in 0..n {
+                min[k] = min[k].min(v[k]);
+                max[k] = max[k].max(v[k]);
+            }
+        }
+        if flat.is_empty() {
+            (min, max) = (vec![0.0; n], vec![0.0; n]);
+        }
         acc.insert("min".into(), json!(min));
         acc.insert("max".into(), json!(max));
     }
 }
 
-/// Write `doc` with new geometry: `positions` are the #W by 3 world-space
-/// solver positions, `normals` the world-space unit normals, indexed by
-/// normal group (`PrimInstance::to_group`) or, when a primitive has no
-/// groups, by welded vertex.
+/// Write `doc` with new geometry: one [`PrimAttributes`] per primitive
+/// instance, in the order of `prims`.
 pub(crate) fn write(
     doc: &Document,
     prims: &[PrimInstance],
-    positions: &[[f64; 3]],
-    normals: &[[f64; 3]],
+    attributes: &[PrimAttributes],
     format: ExportFormat,
 ) -> Result<Vec<u8>, ExportError> {
     let mut w = Writer::new(doc);
-    for p in prims {
-        let mut local_pos = Vec::with_capacity(p.to_welded.len());
-        let mut local_nrm = Vec::with_capacity(p.to_welded.len());
-        for (k, &s) in p.to_welded.iter().enumerate() {
-            let s = s as usize;
-            let g = p.to_group.get(k).map_or(s, |&g| g as usize);
-            let (Some(x), Some(n)) = (positions.get(s), normals.get(g)) else {
-                return Err(ExportError::WrongLength {
-                    expected: s + 1,
-                    got: positions.len().min(normals.len()),
-                });
-            };
-            let l = p.to_local_point(x).map(|c| c as f32);
-            if l.iter().any(|c| !c.is_finite()) {
-                return Err(ExportError::Serialize(format!(
-                    "vertex {s} is outside the f32 range in local space"
-                )));
-            }
-            local_pos.push(l);
-            let ln = p.to_local_normal(n).map(|c| c as f32);
-            local_nrm.push(if ln.iter().all(|c| c.is_finite()) {
-                ln
-            } else {
-                [0.0, 0.0, 1.0]
-            });
-        }
+    for (p, a) in prims.iter().zip(attributes) {
         let mesh = w.mesh_for(p)?;
         let fresh = p.instance > 0;
-        w.set_attribute(mesh, p.primitive, "POSITION", &local_pos, fresh)?;
-        w.set_attribute(mesh, p.primitive, "NORMAL", &local_nrm, fresh)?;
-        w.attributes_mut(mesh, p.primitive)?.remove("TANGENT");
+        w.set_attribute(mesh, p.primitive, "POSITION", &a.position, fresh)?;
+        if let Some(n) = &a.normal {
+            w.set_attribute(mesh, p.primitive, "NORMAL", n, fresh)?;
+        }
+        if let Some(t) = &a.tangent {
+            w.set_attribute(mesh, p.primitive, "TANGENT", t, fresh)?;
+        }
     }
     serialize(w.json, w.bin, format)
 }

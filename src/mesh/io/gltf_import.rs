@@ -62,6 +62,9 @@ pub(crate) struct ImportedPrim {
     pub local_positions: Vec<[f32; 3]>,
     /// #G by 3 local-space normals as stored, when the primitive has NORMAL.
     pub local_normals: Option<Vec<[f32; 3]>>,
+    /// #G local-space tangents (xyz, handedness w) as stored, when the
+    /// primitive has TANGENT.
+    pub local_tangents: Option<Vec<[f32; 4]>>,
     /// #T by 3 indices into `local_positions`.
     pub triangles: Vec<[u32; 3]>,
 }
@@ -501,8 +504,12 @@ fn read_scene(
             .get(mesh_index)
             .ok_or_else(|| gltf_err(format!("node {node} names missing mesh {mesh_index}")))?;
         for prim in mesh.primitives() {
-            let (local_positions, local_normals, triangles) =
-                read_primitive(&prim, mesh_index, buffers)?;
+            let PrimData {
+                positions: local_positions,
+                normals: local_normals,
+                tangents: local_tangents,
+                triangles,
+            } = read_primitive(&prim, mesh_index, buffers)?;
             out.push(ImportedPrim {
                 instance: PrimInstance {
                     node,
@@ -513,10 +520,11 @@ fn read_scene(
                     world_inv,
                     identity,
                     to_welded: Vec::new(),
-                    to_group: Vec::new(),
+                    rest: Default::default(),
                 },
                 local_positions,
                 local_normals,
+                local_tangents,
                 triangles,
             });
         }
@@ -524,9 +532,16 @@ fn read_scene(
     Ok(out)
 }
 
-type PrimData = (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>, Vec<[u32; 3]>);
+/// One primitive's vertex data as stored (local space) and its triangles.
+struct PrimData {
+    positions: Vec<[f32; 3]>,
+    normals: Option<Vec<[f32; 3]>>,
+    tangents: Option<Vec<[f32; 4]>>,
+    triangles: Vec<[u32; 3]>,
+}
 
-/// Positions (#G by 3) and triangles of one primitive.
+/// Positions (#G by 3), authored normals and tangents, and triangles of one
+/// primitive.
 fn read_primitive(
     prim: &gltf::Primitive,
     mesh: usize,
@@ -554,6 +569,10 @@ fn read_primitive(
     if let Some(n) = prim.get(&gltf::Semantic::Normals) {
         let what = format!("{at} NORMAL");
         check_accessor(&n, &what, Dimensions::Vec3, &[DataType::F32], buffers)?;
+    }
+    if let Some(t) = prim.get(&gltf::Semantic::Tangents) {
+        let what = format!("{at} TANGENT");
+        check_accessor(&t, &what, Dimensions::Vec4, &[DataType::F32], buffers)?;
     }
     let indices_acc = prim.indices();
     if let Some(ix) = &indices_acc {
@@ -593,6 +612,10 @@ fn read_primitive(
         }
         None => None,
     };
+    let tangents: Option<Vec<[f32; 4]>> = reader
+        .read_tangents()
+        .map(|it| it.collect::<Vec<_>>())
+        .filter(|v| v.len() == n);
     if n > u32::MAX as usize {
         return Err(gltf_err(format!("{at} has too many vertices")));
     }
@@ -620,7 +643,12 @@ fn read_primitive(
         None => (0..n as u32).collect(),
     };
     let triangles = triangulate(mode, &indices);
-    Ok((positions, normals, triangles))
+    Ok(PrimData {
+        positions,
+        normals,
+        tangents,
+        triangles,
+    })
 }
 
 /// Triangles of a TRIANGLES / TRIANGLE_STRIP / TRIANGLE_FAN index list

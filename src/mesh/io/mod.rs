@@ -1,8 +1,10 @@
 //! File formats: glTF 2.0 (GLB and .gltf with embedded buffers), OBJ and OFF
-//! import, and export of the *same* asset with new positions and normals.
+//! import, and export of the *same* asset with new positions, normals and
+//! tangents.
 
 pub mod asset;
 pub mod error;
+mod frames;
 pub mod gltf_export;
 pub mod gltf_import;
 pub mod obj;
