@@ -2,6 +2,8 @@
 //! `POST /align`, `POST /strokes`): the session's FIFO mutex and the
 //! `If-Match` check, a CPU slot, the change's blocking job, and the commit —
 //! the new record and positions are stored before the answer is published.
+//! A job may also find nothing to change (a repeat of the current handle
+//! set): then nothing is stored and the answer is the acknowledged state.
 //! The section runs in its own task, so a request dropped midway (client
 //! gone, timeout) cannot leave a change half-applied: it either commits or
 //! changes nothing.
@@ -34,6 +36,15 @@ pub(super) struct Change {
     pub sketch: Option<SketchFigures>,
 }
 
+/// What a change's blocking job decided.
+pub(super) enum Step {
+    /// A new state: stored, then published, under the next revision.
+    Commit(Change),
+    /// Nothing to change (a `PUT /handles` repeating the current set): no
+    /// store write, no new revision; the answer is the acknowledged mesh.
+    Unchanged { body: Vec<u8>, encode_s: f64 },
+}
+
 /// What a change's blocking job works on.
 pub(super) struct Job<'a> {
     pub template: &'a Template,
@@ -44,9 +55,9 @@ pub(super) struct Job<'a> {
 }
 
 /// A change's blocking part: given the session's engine state (`None` when
-/// it must be rebuilt), the engine state to keep and the computed change.
+/// it must be rebuilt), the engine state to keep and the computed step.
 pub(super) type Compute =
-    Box<dyn FnOnce(&Job<'_>, Option<Live>) -> (Option<Live>, Result<Change, Error>) + Send>;
+    Box<dyn FnOnce(&Job<'_>, Option<Live>) -> (Option<Live>, Result<Step, Error>) + Send>;
 
 /// Milliseconds since `t`.
 fn elapsed_ms(t: Instant) -> f64 {
@@ -112,7 +123,21 @@ impl Service {
         };
         let bytes = live.as_ref().map_or(0, Live::factor_bytes);
         let change = match result {
-            Ok(c) => c,
+            Ok(Step::Commit(c)) => c,
+            Ok(Step::Unchanged { body, encode_s }) => {
+                // Nothing solved, nothing stored: the engine state is as it was.
+                guard.live = live;
+                self.account(&slot, bytes);
+                metrics::counter!("deformd_unchanged_updates_total").increment(1);
+                return Ok(Answer {
+                    body,
+                    content_type: enc.media_type(),
+                    revision: snap.record.revision,
+                    refactorized: Some(false),
+                    timings_ms: vec![("wait", wait_ms), ("encode", encode_s * 1e3)],
+                    sketch: None,
+                });
+            }
             Err(e) => {
                 guard.live = live;
                 self.account(&slot, bytes);

@@ -40,6 +40,23 @@ pub struct SolveFigures {
     pub sketch: Option<SketchFigures>,
 }
 
+impl SolveFigures {
+    /// The figures of the acknowledged state of `record`: its revision and
+    /// its last solve's figures, nothing factorized by this request
+    /// (`GET /mesh`, and a `PUT /handles` that repeats the current set).
+    pub fn acknowledged(record: &super::record::SessionRecord) -> SolveFigures {
+        let last = &record.last;
+        SolveFigures {
+            revision: record.revision,
+            refactorized: false,
+            energy: last.energy,
+            max_constraint_error: last.max_constraint_error,
+            iterations: last.iterations,
+            sketch: None,
+        }
+    }
+}
+
 /// The figures of a sketch answer.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SketchFigures {

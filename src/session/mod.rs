@@ -8,7 +8,8 @@
 //! Where things are:
 //! - [`handles`]: `PUT /handles`, the hot path; [`solve`] is its blocking
 //!   part (resolve the handle set, factorize within the budget, solve,
-//!   encode); `change` is the critical section and commit every change of a
+//!   encode); `repeat` recognises a repeat of the current set, which changes
+//!   nothing; `change` is the critical section and commit every change of a
 //!   session runs;
 //! - [`sketch`]: `/align` and `/strokes`, on the same critical section and
 //!   commit as the handles;
@@ -44,6 +45,7 @@ pub mod error;
 pub mod handles;
 pub mod load;
 pub mod record;
+mod repeat;
 pub mod service;
 pub mod sessions;
 pub mod sketch;

@@ -46,6 +46,15 @@ pub struct SessionRecord {
     /// The sketch constraints of the last `/strokes`, if any.
     #[serde(default)]
     pub sketch: Option<SketchRecord>,
+    /// The revision whose positions are the answer of a `PUT /handles`
+    /// solve of this record's own resolved constraints: its `handles`,
+    /// `weight`, `sketch`, anchors and ROI, under its method parameters.
+    /// While it equals `revision`, a `PUT /handles` resolving to the same
+    /// handles and weight is a repeat and changes nothing
+    /// ([`super::repeat`]). Every other change (`/align`, `/strokes`, a
+    /// record older than this field) leaves it behind the revision.
+    #[serde(default)]
+    pub solved_revision: Option<u64>,
 }
 
 /// The sketch constraints a session keeps: they hold in every solve (handle

@@ -125,15 +125,7 @@ impl Service {
         let (body, encode_s) = self
             .cpu
             .run(deadline, move || {
-                let last = &snap.record.last;
-                let figures = SolveFigures {
-                    revision: snap.record.revision,
-                    refactorized: false,
-                    energy: last.energy,
-                    max_constraint_error: last.max_constraint_error,
-                    iterations: last.iterations,
-                    sketch: None,
-                };
+                let figures = SolveFigures::acknowledged(&snap.record);
                 encode::encode_session(
                     &slot.template,
                     &slot.id,
@@ -252,5 +244,6 @@ fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> 
         last: LastSolve::default(),
         alignment: None,
         sketch: None,
+        solved_revision: None,
     })
 }

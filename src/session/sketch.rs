@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, Matrix4};
 
-use super::change::{Change, Job};
+use super::change::{Change, Job, Step};
 use super::encode::{
     encode_session, AlignmentFigures, Encoding, FitFigures, SketchFigures, SolveFigures,
 };
@@ -58,12 +58,13 @@ impl Service {
         deadline: Instant,
     ) -> Result<Answer, Error> {
         let compute = Box::new(move |job: &Job<'_>, live| {
-            SketchUpdate {
+            let (live, change) = SketchUpdate {
                 job,
                 spec: &spec,
                 kind,
             }
-            .run(live)
+            .run(live);
+            (live, change.map(Step::Commit))
         });
         self.change(id, if_match, enc, deadline, compute).await
     }

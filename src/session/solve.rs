@@ -1,6 +1,7 @@
-//! The blocking part of `PUT /handles`: resolve the handle set against the
-//! template, factorize within the memory budget when the constrained set
-//! changed, solve, check and encode the answer. Runs on the CPU pool; the
+//! The blocking part of `PUT /handles` once the handle set is resolved and
+//! is not a repeat: add the stored sketch constraints, factorize within the
+//! memory budget when the constrained set changed, solve, check and encode
+//! the answer. Runs on the CPU pool; the
 //! critical section around it is [`super::handles`].
 
 use crate::deform::{DeformError, Deformer, Layout, Method, Outcome, SolverError};
@@ -11,7 +12,7 @@ use super::change::Job;
 use super::encode::{encode_session, SolveFigures};
 use super::error::Location;
 use super::slot::Live;
-use super::spec::{constraint_error, constraints, resolve_handles, HandlesSpec, ResolvedHandle};
+use super::spec::{constraint_error, constraints, HandlesSpec, ResolvedHandle};
 use super::Error;
 
 /// The result of a computed (not yet acknowledged) update.
@@ -40,18 +41,15 @@ pub(super) enum Failure {
 }
 
 impl HandleUpdate<'_> {
-    /// Compute the update. `live` is the session's engine state (built here
+    /// Compute the update of the `handles` resolved from the spec (by
+    /// [`super::spec::resolve_handles`]). `live` is the session's engine state (built here
     /// when `None`); it is handed back in every case but a corrupt solve, with
     /// its positions at the acknowledged ones whenever the update fails.
-    pub fn run(&self, live: Option<Live>) -> (Option<Live>, Result<Computed, Error>) {
-        let handles = match resolve_handles(
-            &self.job.snap.rest.positions,
-            &self.job.snap.record.anchors,
-            self.spec,
-        ) {
-            Ok(h) => h,
-            Err(e) => return (live, Err(e)),
-        };
+    pub fn run(
+        &self,
+        live: Option<Live>,
+        handles: Vec<ResolvedHandle>,
+    ) -> (Option<Live>, Result<Computed, Error>) {
         let mut live = live.unwrap_or_else(|| {
             Live::new(
                 self.job.template,

@@ -252,6 +252,7 @@ mod tests {
             last: LastSolve::default(),
             alignment: None,
             sketch: None,
+            solved_revision: None,
         }
     }
 
