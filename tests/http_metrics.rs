@@ -34,12 +34,22 @@ async fn metrics_follow_sessions_factorizations_and_requests() {
     assert_eq!(sample(&before, "deformd_factor_bytes", &[]), 0.0);
     let f0 = sample(&before, "deformd_factorizations_total", &[]);
 
+    let higher = json!({"handles": [{"box": {"min": [-1, 0.95, -1], "max": [1, 2, 1]}, "translation": [0.2, 0, 0]}]});
+    let solves = "deformd_solve_seconds_count";
+    let s0 = sample(&before, solves, &["method=\"arap\""]);
+    let u0 = sample(&before, "deformd_unchanged_updates_total", &[]);
     app.move_ok(&id, &top).await; // factorizes
-    app.move_ok(&id, &top).await; // reuses the factorization
+    app.move_ok(&id, &higher).await; // reuses the factorization
+    app.move_ok(&id, &higher).await; // a repeat: no solve at all
     let after = metrics().await;
     assert_eq!(
         sample(&after, "deformd_factorizations_total", &[]),
         f0 + 1.0
+    );
+    assert_eq!(sample(&after, solves, &["method=\"arap\""]), s0 + 2.0);
+    assert_eq!(
+        sample(&after, "deformd_unchanged_updates_total", &[]),
+        u0 + 1.0
     );
     let bytes = sample(&after, "deformd_factor_bytes", &[]);
     assert_eq!(bytes, app.service.stats().factor_bytes as f64);
@@ -51,7 +61,8 @@ async fn metrics_follow_sessions_factorizations_and_requests() {
             "deformd_http_requests_total",
             &[route, "status=\"200\""]
         ),
-        2.0
+        3.0,
+        "a repeat is a request like any other"
     );
     assert_eq!(
         sample(
@@ -59,7 +70,7 @@ async fn metrics_follow_sessions_factorizations_and_requests() {
             "deformd_http_request_duration_seconds_count",
             &[route]
         ),
-        2.0
+        3.0
     );
 
     let r = app
