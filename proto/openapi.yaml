@@ -374,6 +374,17 @@ paths:
         factorization that would not fit in the memory the other sessions
         leave answers 503 (Retry-After); one larger than the whole budget
         answers 413 (`factorization-too-large`).
+
+        Idempotent: a set that resolves to the one the current mesh was
+        solved for (the same vertices in order, absolute targets, names,
+        target forms and weight, however the request spells them) changes
+        nothing, also after a restart: no solve, no store write, no new
+        revision. The answer is the current mesh with the current ETag and
+        Deformd-Revision and `refactorized: false`; Server-Timing has `wait`
+        and `encode` only. `If-Match` is checked first (a stale one is 412).
+        A different set solves; `arap` starts from the current positions, so
+        a sequence A, B, A may end at a slightly different mesh than the
+        first A.
       parameters:
         - $ref: "#/components/parameters/Format"
         - $ref: "#/components/parameters/IfMatch"
