@@ -15,7 +15,8 @@
 //! (the scenario's `handles`) with `positions` targets
 //! `rest + t·k/N` (`t` = the `translate` scenario's vector, k = 1..N), so no
 //! move refactorizes: first answered as GLB (`Accept: model/gltf-binary`),
-//! then as JSON (`?format=json`).
+//! then as JSON (`?format=json`) with k − ½ for k, so that no move repeats
+//! the one before it (a repeat of the current set solves nothing).
 //!
 //! Per request the client wall time (request sent → whole body received) and
 //! the `Server-Timing` phases are recorded; the table shows medians of:
@@ -412,10 +413,11 @@ async fn bench_mesh(srv: &Server, mesh: &str, reps: usize, rows: &mut Vec<Row>) 
         let factorize = warm
             .factorize_ms
             .ok_or_else(|| format!("{mesh} {method}: the warm-up did not factorize"))?;
-        for format in [Format::Glb, Format::Json] {
+        for (format, shift) in [(Format::Glb, 0.0), (Format::Json, 0.5)] {
             let mut samples = Vec::with_capacity(reps);
             for k in 1..=reps {
-                samples.push(s.put(k as f64 / reps as f64, format, false).await?);
+                let t = (k as f64 - shift) / reps as f64;
+                samples.push(s.put(t, format, false).await?);
             }
             let m = |f: fn(&Sample) -> f64| median(samples.iter().map(f).collect());
             rows.push(Row {
