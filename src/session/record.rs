@@ -51,7 +51,7 @@ pub struct SessionRecord {
     /// `weight`, `sketch`, anchors and ROI, under its method parameters.
     /// While it equals `revision`, a `PUT /handles` resolving to the same
     /// handles and weight is a repeat and changes nothing
-    /// ([`super::repeat`]). Every other change (`/align`, `/strokes`, a
+    /// (`session::repeat`). Every other change (`/align`, `/strokes`, a
     /// record older than this field) leaves it behind the revision.
     #[serde(default)]
     pub solved_revision: Option<u64>,
