@@ -39,7 +39,7 @@ pub(super) struct Change {
 /// What a change's blocking job decided.
 pub(super) enum Step {
     /// A new state: stored, then published, under the next revision.
-    Commit(Change),
+    Commit(Box<Change>),
     /// Nothing to change (a `PUT /handles` repeating the current set): no
     /// store write, no new revision; the answer is the acknowledged mesh.
     Unchanged { body: Vec<u8>, encode_s: f64 },
@@ -123,7 +123,7 @@ impl Service {
         };
         let bytes = live.as_ref().map_or(0, Live::factor_bytes);
         let change = match result {
-            Ok(Step::Commit(c)) => c,
+            Ok(Step::Commit(c)) => *c,
             Ok(Step::Unchanged { body, encode_s }) => {
                 // Nothing solved, nothing stored: the engine state is as it was.
                 guard.live = live;

@@ -39,7 +39,7 @@ impl Service {
             }
             let (live, result) = HandleUpdate { job, spec: &spec }.run(live, handles);
             let change = result.map(|mut c| {
-                Step::Commit(Change {
+                Step::Commit(Box::new(Change {
                     record: next_record(record, &mut c, spec.weight),
                     positions: c.positions,
                     rest: job.snap.rest.clone(),
@@ -49,7 +49,7 @@ impl Service {
                     encode_s: c.encode_s,
                     body: c.body,
                     sketch: None,
-                })
+                }))
             });
             (live, change)
         });

@@ -64,7 +64,7 @@ impl Service {
                 kind,
             }
             .run(live);
-            (live, change.map(Step::Commit))
+            (live, change.map(|c| Step::Commit(Box::new(c))))
         });
         self.change(id, if_match, enc, deadline, compute).await
     }
