@@ -212,7 +212,10 @@ pub(super) fn deform_error(e: DeformError, method: Method) -> Error {
                 Method::Lse => format!(
                     "the system cannot be solved for these constraints: {s}; \
                      lse reproduces similarities exactly, so each moving part needs \
-                     at least three non-collinear anchored or handled vertices"
+                     at least three non-collinear anchored or handled vertices, and a \
+                     piece that touches the rest of the mesh at a single vertex only \
+                     (such as parts welded where they share one position) is a part \
+                     of its own"
                 ),
                 _ => format!("the system cannot be solved for these constraints: {s}"),
             },
