@@ -139,14 +139,38 @@ impl Selector {
                 Selector::Sphere { .. } => ("sphere", SelectorPart::Sphere),
                 _ => ("box", SelectorPart::Box),
             };
-            return Err(Error::invalid(
-                "empty-selection",
-                format!("the {name} selects no vertex"),
-                at(part),
-            ));
+            let why = match self {
+                Selector::Box { min, max } => match (0..3).find(|&d| min[d] > max[d]) {
+                    Some(d) => format!(
+                        "the box is inverted (min[{d}] = {} > max[{d}] = {}) and selects no vertex",
+                        min[d], max[d]
+                    ),
+                    None => "the box selects no vertex".to_string(),
+                },
+                _ => format!("the {name} selects no vertex"),
+            };
+            let detail = match bounding_box(rest) {
+                Some((lo, hi)) => format!(
+                    "{why}; the mesh's bounding box is min [{}, {}, {}], max [{}, {}, {}]",
+                    lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
+                ),
+                None => why,
+            };
+            return Err(Error::invalid("empty-selection", detail, at(part)));
         }
         Ok(picked)
     }
+}
+
+/// Componentwise (min, max) of `points`, None when there are none.
+fn bounding_box(points: &[[f64; 3]]) -> Option<([f64; 3], [f64; 3])> {
+    let first = *points.first()?;
+    Some(points.iter().fold((first, first), |(lo, hi), p| {
+        (
+            std::array::from_fn(|d| lo[d].min(p[d])),
+            std::array::from_fn(|d| hi[d].max(p[d])),
+        )
+    }))
 }
 
 impl Target {
@@ -475,6 +499,34 @@ mod tests {
                 assert_eq!(at, Some(Location::Anchors(SelectorPart::Sphere)));
             }
             other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn an_empty_or_inverted_box_names_the_mesh_bounds() {
+        let rest = vec![[0.0, -1.0, 2.0], [3.0, 1.0, 2.5], [1.5, 0.0, 4.0]];
+        let bounds = "the mesh's bounding box is min [0, -1, 2], max [3, 1, 4]";
+        let cases = [
+            (
+                [0.0, 0.0, 5.0],
+                [3.0, 1.0, 6.0],
+                "the box selects no vertex; ",
+            ),
+            (
+                [0.0, 1.0, 2.0],
+                [3.0, -1.0, 4.0],
+                "the box is inverted (min[1] = 1 > max[1] = -1) and selects no vertex; ",
+            ),
+        ];
+        for (min, max, why) in cases {
+            match (Selector::Box { min, max }).resolve(&rest, anchors) {
+                Err(Error::Invalid { kind, detail, at }) => {
+                    assert_eq!(kind, "empty-selection");
+                    assert_eq!(detail, format!("{why}{bounds}"));
+                    assert_eq!(at, Some(Location::Anchors(SelectorPart::Box)));
+                }
+                other => panic!("{other:?}"),
+            }
         }
     }
 
