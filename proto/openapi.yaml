@@ -101,9 +101,20 @@ paths:
       summary: Upload a template
       description: |
         The body is the raw mesh file. GLB, .gltf with embedded (data URI)
-        buffers, Wavefront OBJ and OFF are read; `text/plain` and
-        `application/octet-stream` are sniffed. Triangles only (polygons are
+        buffers, Wavefront OBJ and OFF are read; `text/plain`,
+        `application/octet-stream` and no Content-Type are sniffed, and
+        `application/json` is read as a .gltf. Triangles only (polygons are
         fan-triangulated); the vertex count is capped by `limits.max_vertices`.
+
+        A body that sniffs as one mesh format under a Content-Type naming
+        another (or no mesh format) is a 415 with `field` `Content-Type`,
+        naming the type to use. A GLB whose header or chunk lengths disagree
+        with the bytes (sent as text, e.g. `curl -d`) is a 400 that says to
+        send it with `--data-binary`. glTF extensions, required or not, are
+        kept in every answer, except those that change how geometry is stored
+        (`KHR_draco_mesh_compression`, `EXT_meshopt_compression`,
+        `KHR_mesh_quantization`): 422 `unsupported-mesh`, `field` pointing
+        where the document names it (`/extensionsRequired/0`, ...).
       parameters:
         - $ref: "#/components/parameters/TemplateName"
       requestBody:

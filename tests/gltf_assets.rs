@@ -697,13 +697,23 @@ fn malformed_inputs_are_refused_not_panicking() {
                 match what {
                     "Draco required" => assert_eq!(
                         e,
-                        ImportError::Unsupported("extension KHR_draco_mesh_compression".into())
+                        ImportError::GeometryExtension {
+                            extension: "KHR_draco_mesh_compression".into(),
+                            pointer: "/extensionsRequired/0".into()
+                        }
                     ),
                     "LINES" => assert!(
                         matches!(e, ImportError::Unsupported(_)) && msg.contains("LINES"),
                         "{msg}"
                     ),
-                    "external URI" | "quantized" | "POINTS" => {
+                    "quantized" => assert_eq!(
+                        e,
+                        ImportError::GeometryExtension {
+                            extension: "KHR_mesh_quantization".into(),
+                            pointer: "/extensionsUsed/0".into()
+                        }
+                    ),
+                    "external URI" | "POINTS" => {
                         assert!(matches!(e, ImportError::Unsupported(_)), "{what}: {msg}")
                     }
                     "no meshes" => assert_eq!(e, ImportError::NoTriangles),

@@ -282,6 +282,10 @@ fn from_import(e: ImportError) -> ApiError {
         ImportError::UnknownFormat => {
             ApiError::new(S::UNSUPPORTED_MEDIA_TYPE, "unsupported-media-type", detail)
         }
+        ImportError::ContentTypeMismatch { .. } | ImportError::UnsupportedMediaType(_) => {
+            ApiError::new(S::UNSUPPORTED_MEDIA_TYPE, "unsupported-media-type", detail)
+                .field("Content-Type")
+        }
         ImportError::TooManyVertices { .. } => {
             ApiError::new(S::PAYLOAD_TOO_LARGE, "mesh-too-large", detail)
         }
@@ -290,6 +294,9 @@ fn from_import(e: ImportError) -> ApiError {
         }
         ImportError::Unsupported(_) => {
             ApiError::new(S::UNPROCESSABLE_ENTITY, "unsupported-mesh", detail)
+        }
+        ImportError::GeometryExtension { pointer, .. } => {
+            ApiError::invalid("unsupported-mesh", detail, pointer)
         }
         ImportError::Mesh(_) | ImportError::NoTriangles => {
             ApiError::new(S::UNPROCESSABLE_ENTITY, "invalid-mesh", detail)

@@ -47,13 +47,22 @@ pub enum Format {
 }
 
 impl Format {
-    /// The format of an upload, from its Content-Type when that names a mesh
-    /// format (`model/gltf-binary`, `model/gltf+json`, `model/obj`,
-    /// `model/off`; parameters such as `; charset=utf-8` are ignored).
-    /// For `text/plain`, `application/octet-stream`, `application/json` or no
-    /// Content-Type the bytes are sniffed: the GLB magic `glTF`, a leading `{`
-    /// (glTF JSON), an `OFF` header line, else OBJ when the text has `v` and
-    /// `f` lines. Anything else is [`ImportError::UnknownFormat`].
+    /// The format of an upload, from its Content-Type and its bytes
+    /// (docs/http.md "Templates"; parameters such as `; charset=utf-8` are
+    /// ignored). The bytes are sniffed in every case ([`sniff`]: the GLB magic
+    /// `glTF`, a leading `{`, an `OFF` header line, `v` and `f` lines):
+    ///
+    /// * a mesh type (`model/gltf-binary`, `model/gltf+json`, `model/obj`,
+    ///   `model/off`) is taken at its word unless the bytes clearly are
+    ///   another mesh format, which is [`ImportError::ContentTypeMismatch`]
+    ///   (a GLB labelled `model/gltf+json`, say); bytes that sniff as nothing
+    ///   go to the declared format's reader, which says what is wrong;
+    /// * `text/plain`, `application/octet-stream` or no Content-Type: the
+    ///   sniffed format, else [`ImportError::UnknownFormat`];
+    /// * `application/json`: a glTF JSON document, the one mesh format that
+    ///   is JSON; any other mesh format is a mismatch;
+    /// * any other type: a mismatch when the bytes are a mesh format, else
+    ///   [`ImportError::UnsupportedMediaType`].
     pub fn detect(content_type: Option<&str>, bytes: &[u8]) -> Result<Format, ImportError> {
         let essence = content_type
             .map(|c| {
@@ -64,13 +73,39 @@ impl Format {
                     .to_ascii_lowercase()
             })
             .unwrap_or_default();
-        match essence.as_str() {
-            media::GLB => Ok(Format::Glb),
-            media::GLTF => Ok(Format::Gltf),
-            media::OBJ => Ok(Format::Obj),
-            media::OFF => Ok(Format::Off),
-            "" | "text/plain" | "application/octet-stream" | media::JSON => sniff(bytes),
-            _ => Err(ImportError::UnknownFormat),
+        let sniffed = sniff(bytes);
+        let mismatch = |body: Format| ImportError::ContentTypeMismatch {
+            received: essence.clone(),
+            body,
+        };
+        let declared = match essence.as_str() {
+            "" | "text/plain" | "application/octet-stream" => {
+                return sniffed.ok_or(ImportError::UnknownFormat)
+            }
+            media::GLB => Format::Glb,
+            media::GLTF | media::JSON => Format::Gltf,
+            media::OBJ => Format::Obj,
+            media::OFF => Format::Off,
+            _ => {
+                return Err(match sniffed {
+                    Some(body) => mismatch(body),
+                    None => ImportError::UnsupportedMediaType(essence.clone()),
+                })
+            }
+        };
+        match sniffed {
+            Some(body) if body != declared => Err(mismatch(body)),
+            _ => Ok(declared),
+        }
+    }
+
+    /// What the format is, for messages: "a binary glTF (GLB)", ...
+    pub fn describe(self) -> &'static str {
+        match self {
+            Format::Glb => "a binary glTF (GLB)",
+            Format::Gltf => "a glTF JSON document",
+            Format::Obj => "a Wavefront OBJ file",
+            Format::Off => "an OFF file",
         }
     }
 
@@ -85,18 +120,17 @@ impl Format {
     }
 }
 
-/// Guess the format from the first bytes of a file.
-fn sniff(bytes: &[u8]) -> Result<Format, ImportError> {
+/// Guess the format from the bytes of a file; None when they look like no
+/// mesh format.
+fn sniff(bytes: &[u8]) -> Option<Format> {
     if bytes.starts_with(b"glTF") {
-        return Ok(Format::Glb);
+        return Some(Format::Glb);
     }
     let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
     let start = text.iter().position(|b| !b.is_ascii_whitespace());
-    let Some(start) = start else {
-        return Err(ImportError::UnknownFormat);
-    };
+    let start = start?;
     if text[start] == b'{' {
-        return Ok(Format::Gltf);
+        return Some(Format::Gltf);
     }
     // OFF: the first non-comment line is the header keyword (OFF, COFF, NOFF,
     // CNOFF, STOFF, 4OFF, nOFF, ...), possibly followed by the counts.
@@ -111,7 +145,7 @@ fn sniff(bytes: &[u8]) -> Result<Format, ImportError> {
             .next()
             .unwrap_or(b"");
         if word.ends_with(b"OFF") && word.len() <= 6 && word.iter().all(u8::is_ascii_alphanumeric) {
-            return Ok(Format::Off);
+            return Some(Format::Off);
         }
     }
     let is_kw = |l: &[u8], kw: u8| {
@@ -122,10 +156,10 @@ fn sniff(bytes: &[u8]) -> Result<Format, ImportError> {
         has_v |= is_kw(l, b'v');
         has_f |= is_kw(l, b'f');
         if has_v && has_f {
-            return Ok(Format::Obj);
+            return Some(Format::Obj);
         }
     }
-    Err(ImportError::UnknownFormat)
+    None
 }
 
 /// glTF vertices of a converted surface: #G file position index, optional
@@ -605,8 +639,57 @@ mod tests {
         assert_eq!(Format::detect(Some("model/obj"), b"").unwrap(), Format::Obj);
         assert_eq!(Format::detect(Some("model/off"), b"").unwrap(), Format::Off);
         assert_eq!(
-            Format::detect(Some("image/png"), b"glTF"),
-            Err(ImportError::UnknownFormat)
+            Format::detect(Some("image/png"), b"\x89PNG"),
+            Err(ImportError::UnsupportedMediaType("image/png".into()))
+        );
+    }
+
+    #[test]
+    fn a_content_type_that_disagrees_with_the_bytes_is_a_mismatch() {
+        let mismatch = |received: &str, body| {
+            Err(ImportError::ContentTypeMismatch {
+                received: received.into(),
+                body,
+            })
+        };
+        let glb = b"glTF\x02\0\0\0";
+        for ct in ["image/png", "model/obj", "model/off", "model/gltf+json"] {
+            assert_eq!(Format::detect(Some(ct), glb), mismatch(ct, Format::Glb));
+        }
+        assert_eq!(
+            Format::detect(Some("Application/JSON; charset=utf-8"), glb),
+            mismatch("application/json", Format::Glb)
+        );
+        assert_eq!(
+            Format::detect(Some("model/gltf-binary"), b" {\"asset\":{}}"),
+            mismatch("model/gltf-binary", Format::Gltf)
+        );
+        assert_eq!(
+            Format::detect(Some("model/obj"), b"OFF\n3 1 0\n"),
+            mismatch("model/obj", Format::Off)
+        );
+        assert_eq!(
+            Format::detect(Some("model/off"), b"v 0 0 0\nf 1 1 1\n"),
+            mismatch("model/off", Format::Obj)
+        );
+        // JSON is a .gltf; bytes that sniff as nothing go to the declared reader.
+        assert_eq!(
+            Format::detect(Some("application/json"), b"{}").unwrap(),
+            Format::Gltf
+        );
+        assert_eq!(
+            Format::detect(Some("model/obj"), b"v 0 0 0\n").unwrap(),
+            Format::Obj
+        );
+        assert_eq!(
+            Format::detect(Some("model/gltf-binary"), b"glTX").unwrap(),
+            Format::Glb
+        );
+        let e = Format::detect(Some("model/obj"), glb).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "Content-Type model/obj does not match the body, which is a binary glTF (GLB): \
+             send it as model/gltf-binary"
         );
     }
 

@@ -22,7 +22,15 @@
 //! winding), POINTS and LINES* refused. Sparse POSITION accessors are read
 //! with their substitutions applied. Compressed or quantized geometry
 //! (`KHR_draco_mesh_compression`, `KHR_mesh_quantization`,
-//! `EXT_meshopt_compression`) is refused as [`ImportError::Unsupported`].
+//! `EXT_meshopt_compression`) is refused as
+//! [`ImportError::GeometryExtension`]; every other extension, required or
+//! not, leaves POSITION and indices as core glTF stores them, so it is
+//! accepted and kept (with its data) as uploaded.
+//!
+//! A GLB whose header or chunk lengths disagree with the bytes received is
+//! malformed ([`ImportError::Gltf`]) with a hint that the file was altered in
+//! transit; only an intact GLB of another version is
+//! [`ImportError::Unsupported`].
 //!
 //! Skinned meshes are placed with their node's world matrix like any other
 //! mesh (the bind pose is not evaluated): deformation, export and re-import
@@ -88,6 +96,16 @@ pub(crate) const RAW_VERTICES_PER_WELDED: usize = 4;
 /// Indices allowed per glTF vertex (a closed triangle mesh has about 6).
 const INDICES_PER_VERTEX: usize = 8;
 
+/// A GLB whose header or chunk lengths disagree with its bytes: most often
+/// a file sent as text, which drops or rewrites bytes (`curl -d` strips
+/// every CR and LF). Malformed input (400), with the way to send it intact.
+fn altered(what: String) -> ImportError {
+    gltf_err(format!(
+        "{what}; the file was probably altered in transit: send it unchanged as binary \
+         (with curl, --data-binary @file, not -d)"
+    ))
+}
+
 /// Read a binary glTF whose welded mesh may have up to `max_vertices` vertices.
 pub(crate) fn read_glb(bytes: &[u8], max_vertices: usize) -> Result<Imported, ImportError> {
     if bytes.len() < 20 {
@@ -101,18 +119,27 @@ pub(crate) fn read_glb(bytes: &[u8], max_vertices: usize) -> Result<Imported, Im
     }
     let word = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
     let version = word(4);
-    if version != 2 {
-        return Err(ImportError::Unsupported(format!("GLB version {version}")));
-    }
     let length = word(8) as usize;
+    if version != 2 {
+        // An intact GLB of another version says exactly how long it is.
+        if length == bytes.len() {
+            return Err(ImportError::Unsupported(format!(
+                "GLB version {version} (only glTF 2.0 is read)"
+            )));
+        }
+        return Err(altered(format!(
+            "the GLB header is inconsistent (version {version}, length {length}, {} bytes received)",
+            bytes.len()
+        )));
+    }
     if length < 20 || length > bytes.len() {
-        return Err(gltf_err(format!(
+        return Err(altered(format!(
             "GLB header length {length} does not fit the {} bytes received",
             bytes.len()
         )));
     }
-    let glb =
-        gltf::binary::Glb::from_slice(&bytes[..length]).map_err(|e| gltf_err(e.to_string()))?;
+    let glb = gltf::binary::Glb::from_slice(&bytes[..length])
+        .map_err(|e| altered(format!("GLB chunks: {e}")))?;
     parse(&glb.json, glb.bin.map(|b| b.into_owned()), max_vertices)
 }
 
@@ -127,12 +154,17 @@ fn parse(
     blob: Option<Vec<u8>>,
     max_vertices: usize,
 ) -> Result<Imported, ImportError> {
-    let root: gltf::json::Root =
+    let mut root: gltf::json::Root =
         gltf::json::deserialize::from_slice(json_bytes).map_err(|e| gltf_err(e.to_string()))?;
     check_accessor_indices(&root)?;
     let mut value: Value =
         serde_json::from_slice(json_bytes).map_err(|e| gltf_err(e.to_string()))?;
     refuse_extensions(&value)?;
+    // What is left of `extensionsRequired` leaves POSITION and indices as
+    // core glTF stores them, so the geometry reads without it; the crate's
+    // validator would refuse every name it does not implement. The list
+    // stays in `value`, and so in every answer.
+    root.extensions_required.clear();
     let doc = gltf::Document::from_json(root).map_err(|e| gltf_err(e.to_string()))?;
 
     let buffers = resolve_buffers(&doc, blob)?;
@@ -185,50 +217,47 @@ fn check_accessor_indices(root: &gltf::json::Root) -> Result<(), ImportError> {
     Ok(())
 }
 
-/// Refuse compressed / quantized geometry, wherever it is declared.
+/// Refuse compressed / quantized geometry, wherever it is declared: by name
+/// in `extensionsRequired` or `extensionsUsed`, or as an extension object on
+/// a primitive or a bufferView. The error points at the first place found,
+/// in that order. Every other extension is kept as uploaded.
 fn refuse_extensions(v: &Value) -> Result<(), ImportError> {
-    let listed = |key: &str| -> Vec<String> {
-        v.get(key)
-            .and_then(Value::as_array)
-            .map(|a| {
-                a.iter()
-                    .filter_map(|s| s.as_str().map(str::to_string))
-                    .collect()
-            })
-            .unwrap_or_default()
+    let refused = |name: &str| REFUSED_EXTENSIONS.contains(&name);
+    let found = |extension: &str, pointer: String| ImportError::GeometryExtension {
+        extension: extension.to_string(),
+        pointer,
     };
-    let mut named = listed("extensionsRequired");
-    named.extend(listed("extensionsUsed"));
-    let objects = |key: &str| {
-        v.get(key)
-            .and_then(Value::as_array)
-            .cloned()
-            .unwrap_or_default()
-    };
-    for mesh in objects("meshes") {
-        for prim in mesh
-            .get("primitives")
-            .and_then(Value::as_array)
-            .into_iter()
-            .flatten()
-        {
-            if let Some(ext) = prim.get("extensions").and_then(Value::as_object) {
-                named.extend(ext.keys().cloned());
+    for key in ["extensionsRequired", "extensionsUsed"] {
+        let names = v.get(key).and_then(Value::as_array).into_iter().flatten();
+        for (i, name) in names.enumerate() {
+            if let Some(n) = name.as_str().filter(|n| refused(n)) {
+                return Err(found(n, format!("/{key}/{i}")));
             }
         }
     }
-    for view in objects("bufferViews") {
-        if let Some(ext) = view.get("extensions").and_then(Value::as_object) {
-            named.extend(ext.keys().cloned());
+    let objects = |key: &str| {
+        v.get(key)
+            .and_then(Value::as_array)
+            .map(Vec::as_slice)
+            .unwrap_or_default()
+    };
+    let on = |obj: &Value, at: String| -> Result<(), ImportError> {
+        let keys = obj.get("extensions").and_then(Value::as_object);
+        match keys.into_iter().flat_map(|e| e.keys()).find(|k| refused(k)) {
+            Some(k) => Err(found(k, format!("{at}/extensions/{k}"))),
+            None => Ok(()),
+        }
+    };
+    for (m, mesh) in objects("meshes").iter().enumerate() {
+        let prims = mesh.get("primitives").and_then(Value::as_array);
+        for (p, prim) in prims.into_iter().flatten().enumerate() {
+            on(prim, format!("/meshes/{m}/primitives/{p}"))?;
         }
     }
-    match REFUSED_EXTENSIONS
-        .iter()
-        .find(|r| named.iter().any(|n| n == *r))
-    {
-        Some(r) => Err(ImportError::Unsupported(format!("extension {r}"))),
-        None => Ok(()),
+    for (i, view) in objects("bufferViews").iter().enumerate() {
+        on(view, format!("/bufferViews/{i}"))?;
     }
+    Ok(())
 }
 
 /// The bytes of every buffer (GLB BIN chunk or base64 data URI), each cut to
