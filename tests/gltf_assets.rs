@@ -427,6 +427,77 @@ fn images_survive_a_change_of_container() {
     assert!(seen >= 4, "BoxTextured and Duck carry images");
 }
 
+/// The first bytes of a KTX2 file: its 12-byte identifier and a little more.
+const KTX2: &[u8] = b"\xABKTX 20\xBB\r\n\x1A\n\0\0\0\0";
+
+/// BoxTextured.gltf with its image replaced by a data URI of `mime` holding
+/// `bytes`; with `extension`, the texture takes its source through that
+/// extension (KHR_texture_basisu, EXT_texture_webp), which is used and
+/// required.
+fn box_with_image(mime: &str, bytes: &[u8], extension: Option<&str>) -> Vec<u8> {
+    let mut doc: Value = serde_json::from_slice(&shared("BoxTextured.gltf")).unwrap();
+    let b64 = base64::engine::general_purpose::STANDARD.encode(bytes);
+    doc["images"] = serde_json::json!([{"uri": format!("data:{mime};base64,{b64}")}]);
+    if let Some(ext) = extension {
+        doc["extensionsUsed"] = serde_json::json!([ext]);
+        doc["extensionsRequired"] = serde_json::json!([ext]);
+        doc["textures"] = serde_json::json!([{"sampler": 0, "extensions": {ext: {"source": 0}}}]);
+    }
+    serde_json::to_vec(&doc).unwrap()
+}
+
+/// The JSON chunk of a GLB.
+fn glb_json(glb: &[u8]) -> Value {
+    serde_json::from_slice(&gltf::binary::Glb::from_slice(glb).unwrap().json).unwrap()
+}
+
+#[test]
+fn glb_answers_move_an_image_only_where_its_type_is_valid_in_a_buffer_view() {
+    let png = image_bytes(&shared("BoxTextured.gltf")).remove(0).1;
+    // (media type, bytes, extension, moves into the BIN chunk)
+    let cases: [(&str, &[u8], Option<&str>, bool); 6] = [
+        ("image/png", &png, None, true),
+        ("image/ktx2", KTX2, None, false),
+        ("image/ktx2", KTX2, Some("KHR_texture_basisu"), true),
+        ("image/webp", b"RIFF\0\0\0\0WEBP", None, false),
+        (
+            "image/webp",
+            b"RIFF\0\0\0\0WEBP",
+            Some("EXT_texture_webp"),
+            true,
+        ),
+        ("image/gif", b"GIF89a", None, false),
+    ];
+    for (mime, bytes, ext, moves) in cases {
+        let upload = box_with_image(mime, bytes, ext);
+        let sent: Value = serde_json::from_slice(&upload).unwrap();
+        let a = Asset::import(&upload, Format::Gltf, 1000).unwrap();
+        let out = a.export_rest(ExportFormat::Glb).unwrap();
+        let got = glb_json(&out);
+        let what = format!("{mime} with {ext:?}");
+        if moves {
+            let img = &got["images"][0];
+            assert!(img.get("uri").is_none(), "{what}: {img}");
+            assert_eq!(img["mimeType"], serde_json::json!(mime), "{what}");
+            assert!(img["bufferView"].is_u64(), "{what}: {img}");
+        } else {
+            assert_eq!(
+                got["images"], sent["images"],
+                "{what}: left as its data URI"
+            );
+        }
+        assert_eq!(
+            image_bytes(&out),
+            vec![(Some(mime.to_string()), bytes.to_vec())],
+            "{what}: the image bytes"
+        );
+        // The extension lists and the texture's extension are kept as sent.
+        for k in ["/extensionsUsed", "/extensionsRequired", "/textures"] {
+            assert_eq!(got.pointer(k), sent.pointer(k), "{what}: {k}");
+        }
+    }
+}
+
 /// A closure returning the raw element bytes of an accessor (dense part).
 fn accessor_bytes<'a>(file: &[u8], json: &'a Value) -> impl Fn(&Value) -> Vec<u8> + 'a {
     let bin: Vec<u8> = if file.starts_with(b"glTF") {
@@ -814,6 +885,81 @@ fn khronos_validator_and_three_js_accept_every_export() {
     } else {
         eprintln!("exports kept in {}", dir.display());
     }
+}
+
+/// A .gltf with embedded buffers repacked as a GLB, as it is: buffer 0 in
+/// the BIN chunk, images untouched.
+fn repacked_as_glb(gltf: &[u8]) -> Vec<u8> {
+    let mut doc: Value = serde_json::from_slice(gltf).unwrap();
+    let uri = doc["buffers"][0]["uri"].as_str().unwrap().to_string();
+    let bin = base64::engine::general_purpose::STANDARD
+        .decode(uri.split_once(";base64,").unwrap().1)
+        .unwrap();
+    doc["buffers"][0].as_object_mut().unwrap().remove("uri");
+    gltf::binary::Glb {
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: 0,
+        },
+        json: serde_json::to_vec(&doc).unwrap().into(),
+        bin: Some(bin.into()),
+    }
+    .to_vec()
+    .unwrap()
+}
+
+/// A GLB answer is never less valid than its upload. For a .gltf with a KTX2
+/// data-URI image, with and without KHR_texture_basisu, the Khronos
+/// validator finds in the GLB answer no more errors and warnings than in the
+/// upload repacked as a GLB as it is (a data URI in a GLB is the warning
+/// DATA_URI_GLB, whichever side has it), and no more errors than in the
+/// .gltf upload. (With KHR_texture_basisu the image moves into the BIN
+/// chunk; the validator does not implement that extension and warns about
+/// `image/ktx2` there as it would about the data URI.)
+#[test]
+#[ignore = "needs `npm ci` in tests/clients; run with -- --ignored"]
+fn khronos_validator_finds_no_new_issue_in_glb_answers_of_data_uri_images() {
+    require_clients();
+    let dir = std::env::temp_dir().join(format!("deformd-images-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cases = Vec::new();
+    for ext in [None, Some("KHR_texture_basisu")] {
+        let tag = ext.unwrap_or("plain");
+        let upload = box_with_image("image/ktx2", KTX2, ext);
+        let a = Asset::import(&upload, Format::Gltf, 1000).unwrap();
+        let files = [
+            ("upload.gltf", upload.clone()),
+            ("upload.glb", repacked_as_glb(&upload)),
+            ("answer.glb", a.export_rest(ExportFormat::Glb).unwrap()),
+        ]
+        .map(|(name, bytes)| {
+            let p = dir.join(format!("ktx2-{tag}-{name}"));
+            std::fs::write(&p, bytes).unwrap();
+            p.display().to_string()
+        });
+        cases.push(files);
+    }
+    let all: Vec<String> = cases.iter().flatten().cloned().collect();
+    let reports = run_node("validate.mjs", &all);
+    let count = |f: &str, keys: &[&str]| -> u64 {
+        keys.iter()
+            .map(|k| reports[f][*k].as_u64().expect("a count"))
+            .sum()
+    };
+    let both = ["errors", "warnings"];
+    for [gltf, glb, answer] in &cases {
+        let shown = format!("{}\n{}\n{}", reports[answer], reports[glb], reports[gltf]);
+        assert!(
+            count(answer, &both) <= count(glb, &both),
+            "{answer}: more issues than the upload as a GLB:\n{shown}"
+        );
+        assert!(
+            count(answer, &["errors"]) <= count(gltf, &["errors"]),
+            "{answer}: more errors than the upload:\n{shown}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

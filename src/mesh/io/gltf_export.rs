@@ -51,8 +51,10 @@
 //! or `.gltf` with buffer 0 embedded as a base64 data URI. In GLB output,
 //! images given as data URIs move into the BIN chunk (a bufferView plus
 //! `mimeType`: a data URI inside a GLB draws the validator warning
-//! DATA_URI_GLB); in `.gltf` output images stay as they were (data URI or
-//! bufferView). Every appended bufferView starts on a 4-byte boundary.
+//! DATA_URI_GLB) when their media type is one a bufferView image may have
+//! in that document (PNG, JPEG; KTX2 with KHR_texture_basisu, WebP with
+//! EXT_texture_webp), else they stay data URIs; in `.gltf` output images
+//! stay as they were (data URI or bufferView). Every appended bufferView starts on a 4-byte boundary.
 
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -689,14 +691,37 @@ pub(crate) fn write(
     serialize(w.json, w.bin, format)
 }
 
+/// Whether `mime` is a valid `mimeType` for a bufferView image in a document
+/// whose `extensionsUsed` is `used`: glTF 2.0 §5.18 allows `image/png` and
+/// `image/jpeg`; KHR_texture_basisu adds `image/ktx2` and EXT_texture_webp
+/// `image/webp`.
+fn buffer_view_image_type(mime: &str, used: &[&str]) -> bool {
+    match mime {
+        "image/png" | "image/jpeg" => true,
+        "image/ktx2" => used.contains(&"KHR_texture_basisu"),
+        "image/webp" => used.contains(&"EXT_texture_webp"),
+        _ => false,
+    }
+}
+
 /// GLB output: move images given as base64 data URIs into the BIN chunk
 /// (a bufferView plus `mimeType`), since data URIs in a GLB draw the
-/// validator warning DATA_URI_GLB. An image whose URI cannot be decoded is
-/// left as it is.
+/// validator warning DATA_URI_GLB. An answer is never less valid than its
+/// upload, so an image moves only when its media type is one a bufferView
+/// image may have in this document ([`buffer_view_image_type`]); any other
+/// image, or one whose URI cannot be decoded, is left as it is.
 fn embed_data_uri_images(json: &mut Value, bin: &mut Vec<u8>) -> Result<(), ExportError> {
     let Some(images) = json.get("images").and_then(Value::as_array).cloned() else {
         return Ok(());
     };
+    let used: Vec<String> = json
+        .get("extensionsUsed")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.as_str().map(str::to_string))
+        .collect();
+    let used: Vec<&str> = used.iter().map(String::as_str).collect();
     for (i, img) in images.iter().enumerate() {
         let Some(uri) = img.get("uri").and_then(Value::as_str) else {
             continue;
@@ -712,7 +737,7 @@ fn embed_data_uri_images(json: &mut Value, bin: &mut Vec<u8>) -> Result<(), Expo
             .and_then(Value::as_str)
             .unwrap_or(head)
             .to_string();
-        if mime.is_empty() {
+        if !buffer_view_image_type(&mime, &used) {
             continue;
         }
         let Ok(bytes) = base64::engine::general_purpose::STANDARD.decode(payload.trim()) else {
