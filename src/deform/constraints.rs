@@ -19,10 +19,13 @@
 //! construction ([`Weight::new`]).
 //!
 //! Policy for parts with nothing to hold them: a connected component that has no
-//! anchor, no handle and no vertex outside the ROI would make the system
-//! singular (translation null space, docs/algorithms.md §1.4). Such a component
-//! **stays at rest**: all its vertices are treated as anchors. Unreferenced
-//! vertices never move, for the same reason.
+//! anchor, no handle, no projected point and no vertex outside the ROI would
+//! make the system singular (translation null space, docs/algorithms.md §1.4).
+//! Such a component is eliminated at rest in the system: all its vertices are
+//! known. What it does in the answer is [`Constraints::free_parts`]: by default
+//! ([`FreeParts::Follow`]) it moves rigidly with the held geometry nearest to
+//! it after the solve ([`crate::deform::follow`], §1.5), with
+//! [`FreeParts::Rest`] it stays at rest. Unreferenced vertices never move.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -47,6 +50,26 @@ impl Weight {
     }
 }
 
+/// What a connected component that nothing holds does (see the module
+/// documentation). Named like [`Method`](crate::deform::Method) in requests
+/// and records.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(into = "&'static str", try_from = "String")]
+pub enum FreeParts {
+    /// Move rigidly with the nearest held geometry (docs/algorithms.md §1.5).
+    #[default]
+    Follow,
+    /// Stay at rest.
+    Rest,
+}
+
+crate::names::named!(FreeParts {
+    Follow => "follow",
+    Rest => "rest",
+});
+
 /// What the caller asks for, in solver vertex indices.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Constraints {
@@ -64,6 +87,9 @@ pub struct Constraints {
     /// method propagates its per-face target rotations (docs/algorithms.md
     /// §5.4; other methods ignore them). Empty: identity targets.
     pub rotations: Vec<RotationGroup>,
+    /// What components that nothing holds do: follow the held geometry
+    /// around them (the default) or stay at rest.
+    pub free_parts: FreeParts,
 }
 
 /// A group of vertices with a known rotation (see [`Constraints::rotations`]).
@@ -149,8 +175,9 @@ pub fn check_indices(list: &[u32], count: usize) -> Result<(), (usize, u32)> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Role {
     Free,
-    /// Fixed at rest: anchor, outside the ROI, unreferenced, or in a component
-    /// with no constraint.
+    /// Fixed at rest in the system: anchor, outside the ROI, unreferenced, or
+    /// in a component with no constraint (which may then follow the held
+    /// geometry after the solve, [`Layout::following`]).
     Rest,
     /// Hard handle: eliminated, equal to its target.
     Hard,
@@ -347,6 +374,11 @@ pub struct Layout {
     /// #S by 3 targets of `key.soft`.
     soft_targets: Mat<f64>,
     components_at_rest: usize,
+    /// Components nothing holds that follow the held geometry, sorted
+    /// (empty with [`FreeParts::Rest`] or when no component is held).
+    following_components: Vec<usize>,
+    /// Their vertices, sorted: eliminated at rest, placed after the solve.
+    following: Vec<usize>,
     projection: Option<ProjectedLayout>,
     /// The constraints' rotation groups (right-hand side only).
     rotations: Vec<RotationGroup>,
@@ -467,7 +499,19 @@ impl Layout {
                 _ => {}
             }
         }
-        let components_at_rest = (0..ncomp).filter(|&k| !held[k]).count();
+        let free: Vec<usize> = (0..ncomp).filter(|&k| !held[k]).collect();
+        // Free components follow when asked to and when there is held
+        // geometry to follow.
+        let follow =
+            c.free_parts == FreeParts::Follow && !free.is_empty() && free.len() < ncomp;
+        let (components_at_rest, following_components, following) = if follow {
+            let following = (0..n)
+                .filter(|&v| topology.component_of(v).is_some_and(|k| !held[k]))
+                .collect();
+            (0, free, following)
+        } else {
+            (free.len(), Vec::new(), Vec::new())
+        };
 
         let weight = c.handle_weight.map_or(1.0, Weight::get);
         let mut known = Vec::new();
@@ -512,6 +556,8 @@ impl Layout {
             known_values,
             soft_targets,
             components_at_rest,
+            following_components,
+            following,
             projection,
             rotations: c.rotations.clone(),
             stamp: 0,
@@ -553,9 +599,24 @@ impl Layout {
         &self.soft_targets
     }
 
-    /// Number of components that were fixed at rest because nothing held them.
+    /// Number of components that stay at rest because nothing holds them
+    /// (with [`FreeParts::Rest`], or when no component is held at all).
     pub fn components_at_rest(&self) -> usize {
         self.components_at_rest
+    }
+
+    /// Components nothing holds that follow the held geometry after the
+    /// solve (docs/algorithms.md §1.5), sorted; empty when none does.
+    pub fn following_components(&self) -> &[usize] {
+        &self.following_components
+    }
+
+    /// The vertices of [`following_components`](Self::following_components),
+    /// sorted. They are known (at rest) in the system but not prescribed:
+    /// [`prescribed`](Self::prescribed) and [`max_error`](Self::max_error)
+    /// leave them out.
+    pub fn following(&self) -> &[usize] {
+        &self.following
     }
 
     /// The rotation groups of the constraints (used by `gradient`).
@@ -577,10 +638,17 @@ impl Layout {
     }
 
     /// The position each constrained vertex must reach: (vertex, target) for
-    /// hard and soft handles and for vertices held at rest.
+    /// hard and soft handles and for vertices held at rest (not those that
+    /// follow, [`following`](Self::following)).
     pub fn prescribed(&self) -> impl Iterator<Item = (usize, [f64; 3])> + '_ {
         let row = |m: &Mat<f64>, i: usize| [m[(i, 0)], m[(i, 1)], m[(i, 2)]];
-        let known = self.key.known.iter().enumerate();
+        let following = &self.following;
+        let known = self
+            .key
+            .known
+            .iter()
+            .enumerate()
+            .filter(move |(_, v)| following.is_empty() || following.binary_search(v).is_err());
         let soft = self.key.soft.iter().enumerate();
         known
             .map(move |(i, &v)| (v, row(&self.known_values, i)))
@@ -646,6 +714,7 @@ impl PartialEq for Layout {
             && self.known_values == other.known_values
             && self.soft_targets == other.soft_targets
             && self.components_at_rest == other.components_at_rest
+            && self.following_components == other.following_components
             && self.projection == other.projection
             && self.rotations == other.rotations
     }
@@ -747,11 +816,35 @@ mod tests {
         use Role::*;
         assert_eq!(l.roles(), &[Rest, Free, Hard, Free, Rest, Rest, Rest]);
         assert_eq!(l.known(), &[0, 2, 4, 5, 6]);
-        assert_eq!(l.components_at_rest(), 1);
+        // By default it follows: known in the system, not prescribed.
+        assert_eq!(l.components_at_rest(), 0);
+        assert_eq!(l.following_components(), &[1]);
+        assert_eq!(l.following(), &[4, 5, 6]);
+        assert_eq!(l.prescribed().map(|(v, _)| v).collect::<Vec<_>>(), [0, 2]);
         assert_eq!(l.vertex_count(), 7);
         assert_eq!(l.known_values()[(1, 2)], 2.0);
         assert_eq!(l.max_error(&rest), 2.0);
+        let mut far = rest.clone();
+        far[5] = [100.0, 0.0, 0.0];
+        assert_eq!(l.max_error(&far), 2.0);
         assert_eq!(l.soft_energy(&rest), 0.0);
+
+        // With `rest` it is prescribed at rest; the key is the same.
+        let at_rest = Constraints {
+            free_parts: FreeParts::Rest,
+            ..c.clone()
+        };
+        let r = Layout::resolve(&rest, &topo, &at_rest).unwrap();
+        assert_eq!(r.components_at_rest(), 1);
+        assert!(r.following().is_empty() && r.following_components().is_empty());
+        assert_eq!(r.key(), l.key());
+        assert_ne!(r, l);
+        assert_eq!(r.max_error(&far), 100.0 - 6.0);
+
+        // Nothing held at all: nothing to follow, every part stays.
+        let none = Layout::resolve(&rest, &topo, &Constraints::default()).unwrap();
+        assert_eq!(none.components_at_rest(), 2);
+        assert!(none.following().is_empty());
 
         // New targets, same constrained set: same key.
         let mut moved = c.clone();

@@ -37,6 +37,7 @@ pub mod anchor_rotation;
 pub mod arap;
 pub mod constraints;
 mod elimination;
+pub mod follow;
 pub mod gradient;
 pub mod laplacian;
 pub mod lse;
@@ -52,9 +53,10 @@ use std::time::Instant;
 use thiserror::Error;
 
 pub use constraints::{
-    check_indices, ConstraintError, ConstraintPart, Constraints, Layout, LayoutKey,
+    check_indices, ConstraintError, ConstraintPart, Constraints, FreeParts, Layout, LayoutKey,
     ProjectedLayout, Projection, Role, RotationGroup, Weight,
 };
+pub use follow::Followers;
 pub use prepared::KeyedSystem;
 pub use solver::SolverError;
 
@@ -263,6 +265,9 @@ pub struct Deformer {
     /// Seconds of the factorization made by `preprocess` since the last
     /// deformation, if one was made.
     factorized_s: Option<f64>,
+    /// The neighbour sets of the last free parts that followed, kept while
+    /// the free set stays the same (like the factorization for its key).
+    followers: Option<Followers>,
 }
 
 impl Deformer {
@@ -277,6 +282,7 @@ impl Deformer {
             method,
             current,
             factorized_s: None,
+            followers: None,
         }
     }
 
@@ -338,7 +344,7 @@ impl Deformer {
     ) -> Result<Outcome, DeformError> {
         let factorize_s = self.factorized_s.take();
         let t0 = Instant::now();
-        let solution = match self
+        let mut solution = match self
             .method
             .solve(layout, &self.current, iterations, tolerance)
         {
@@ -351,6 +357,7 @@ impl Deformer {
                 return Err(e);
             }
         };
+        self.follow(layout, &mut solution.positions);
         let solve_s = t0.elapsed().as_secs_f64();
         let max_constraint_error = layout.max_error(&solution.positions);
         self.current.clone_from(&solution.positions);
@@ -361,6 +368,22 @@ impl Deformer {
             factorize_s: factorize_s.unwrap_or(0.0),
             solve_s,
         })
+    }
+
+    /// Move the parts of `positions` that follow (docs/algorithms.md §1.5),
+    /// building their neighbour sets when the free set changed. Nothing to
+    /// do, and no cost, when no part follows.
+    fn follow(&mut self, layout: &Layout, positions: &mut [[f64; 3]]) {
+        let free = layout.following_components();
+        if free.is_empty() {
+            return;
+        }
+        let rest = &self.mesh.positions;
+        let followers = match &mut self.followers {
+            Some(f) if f.fits(free) => f,
+            slot => slot.insert(Followers::build(rest, &self.topology, free)),
+        };
+        followers.apply(rest, positions);
     }
 
     /// [`preprocess`](Self::preprocess) and
