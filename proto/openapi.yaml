@@ -1047,6 +1047,10 @@ components:
     Weights:
       type: string
       enum: ["cotangent", "uniform"]
+    FreeParts:
+      description: "what a connected part that nothing holds (no anchor, handle, sketch point or vertex outside the roi) does: `follow` moves it rigidly with the held vertices nearest to it, `rest` keeps it at rest"
+      type: string
+      enum: ["follow", "rest"]
     SessionCreate:
       type: object
       required: ["template"]
@@ -1077,6 +1081,9 @@ components:
           anyOf:
             - $ref: "#/components/schemas/Selector"
             - type: "null"
+        free_parts:
+          description: "default `follow`"
+          $ref: "#/components/schemas/FreeParts"
     HandlesUpdate:
       type: object
       required: ["handles"]
@@ -1141,7 +1148,7 @@ components:
           enum: ["translation", "transform", "positions"]
     SessionSummary:
       type: object
-      required: ["id", "template", "method", "weights", "vertices", "faces", "revision", "handles", "anchors", "alignment", "strokes", "correspondences", "created_at", "updated_at"]
+      required: ["id", "template", "method", "weights", "free_parts", "vertices", "faces", "revision", "handles", "anchors", "alignment", "strokes", "correspondences", "created_at", "updated_at"]
       properties:
         id:
           type: string
@@ -1151,6 +1158,8 @@ components:
           $ref: "#/components/schemas/Method"
         weights:
           $ref: "#/components/schemas/Weights"
+        free_parts:
+          $ref: "#/components/schemas/FreeParts"
         vertices:
           type: integer
           minimum: 0

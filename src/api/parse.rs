@@ -12,7 +12,7 @@ use serde_json::{Map, Value};
 
 use super::error::ApiError;
 use crate::config::Limits;
-use crate::deform::{Method, Params, Weight, Weights};
+use crate::deform::{FreeParts, Method, Params, Weight, Weights};
 use crate::session::sketch_spec::{
     CorrespondenceSpec, Fit, FitWeights, SketchSpec, StrokeSpec, MIN_ALIGN_PAIRS,
 };
@@ -261,6 +261,7 @@ pub fn session_create(v: &Value, limits: &Limits) -> Result<SessionSpec, ApiErro
             "tolerance",
             "anchors",
             "roi",
+            "free_parts",
         ],
         "",
     )?;
@@ -310,6 +311,16 @@ pub fn session_create(v: &Value, limits: &Limits) -> Result<SessionSpec, ApiErro
         .map(|a| selector(a, "/anchors"))
         .transpose()?;
     let roi = present(o, "roi").map(|r| selector(r, "/roi")).transpose()?;
+    let free_parts = match present(o, "free_parts") {
+        None => FreeParts::default(),
+        Some(f) => named(
+            f,
+            "/free_parts",
+            "free_parts",
+            FreeParts::from_name,
+            FreeParts::names,
+        )?,
+    };
     Ok(SessionSpec {
         template,
         method,
@@ -318,6 +329,7 @@ pub fn session_create(v: &Value, limits: &Limits) -> Result<SessionSpec, ApiErro
         tolerance,
         anchors,
         roi,
+        free_parts,
     })
 }
 

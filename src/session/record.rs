@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::spec::ResolvedHandle;
 use nalgebra::Matrix3;
 
-use crate::deform::{Constraints, Method, Params, Projection, Weight, Weights};
+use crate::deform::{Constraints, FreeParts, Method, Params, Projection, Weight, Weights};
 
 /// Format version of [`SessionRecord`]; bumped on incompatible changes.
 pub const RECORD_VERSION: u32 = 1;
@@ -46,6 +46,10 @@ pub struct SessionRecord {
     /// The sketch constraints of the last `/strokes`, if any.
     #[serde(default)]
     pub sketch: Option<SketchRecord>,
+    /// What parts that nothing holds do; records written before the option
+    /// existed read as the default, `follow`.
+    #[serde(default)]
+    pub free_parts: FreeParts,
 }
 
 /// The sketch constraints a session keeps: they hold in every solve (handle
@@ -184,6 +188,25 @@ mod tests {
         );
         assert!(positions_from_bytes(&[0u8; 23]).is_none());
         assert!(positions_from_bytes(&positions_to_bytes(&[[f64::NAN, 0.0, 0.0]])).is_none());
+    }
+
+    #[test]
+    fn a_record_written_before_free_parts_reads_as_follow() {
+        let old = serde_json::json!({
+            "version": 1, "id": "s", "template": "bar", "method": "arap",
+            "weights": "cotangent", "iterations": 10, "tolerance": 1e-4,
+            "anchors": [1, 2], "roi": null, "handles": [], "weight": null,
+            "revision": 3, "created_at": "2026-01-01T00:00:00.000Z",
+            "updated_at": "2026-01-01T00:00:00.000Z"
+        });
+        let r: SessionRecord = serde_json::from_value(old).unwrap();
+        assert_eq!(r.free_parts, FreeParts::Follow);
+        let mut rest = r.clone();
+        rest.free_parts = FreeParts::Rest;
+        let json = serde_json::to_value(&rest).unwrap();
+        assert_eq!(json["free_parts"], "rest");
+        assert_eq!(serde_json::from_value::<SessionRecord>(json).unwrap(), rest);
+        assert!(serde_json::from_str::<FreeParts>("\"stay\"").is_err());
     }
 
     #[test]

@@ -252,5 +252,6 @@ fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> 
         last: LastSolve::default(),
         alignment: None,
         sketch: None,
+        free_parts: spec.free_parts,
     })
 }

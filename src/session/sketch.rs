@@ -31,7 +31,7 @@ use super::solve::{check_positions, deform_error, solve_within_budget, Failure};
 use super::spec::constraints;
 use super::template::Template;
 use super::{Answer, Error};
-use crate::deform::{DeformError, Deformer, Method, Weight};
+use crate::deform::{Constraints, DeformError, Deformer, Method, Weight};
 use crate::mesh::TriMesh;
 use crate::sketch::fit::{fit, FitError, FitOptions, Sketch, SketchError};
 use crate::sketch::stroke::Stroke;
@@ -221,13 +221,16 @@ impl SketchUpdate<'_> {
             };
             if let Some(method) = solve_method {
                 let rotations = method == Method::Gradient;
-                let base = constraints(
-                    &state.record.anchors,
-                    state.record.roi.as_deref(),
-                    &state.record.handles,
-                    state.record.weight.and_then(Weight::new),
-                    rotations,
-                );
+                let base = Constraints {
+                    free_parts: state.record.free_parts,
+                    ..constraints(
+                        &state.record.anchors,
+                        state.record.roi.as_deref(),
+                        &state.record.handles,
+                        state.record.weight.and_then(Weight::new),
+                        rotations,
+                    )
+                };
                 let held = if method == state.record.method {
                     live.fit.as_ref().map_or(0, Deformer::factor_bytes)
                 } else {

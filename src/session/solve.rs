@@ -84,6 +84,7 @@ impl HandleUpdate<'_> {
             self.spec.weight,
             method == Method::Gradient,
         );
+        c.free_parts = self.job.snap.record.free_parts;
         if let Some(sketch) = &self.job.snap.record.sketch {
             sketch.apply_to(&mut c, method == Method::Gradient);
         }

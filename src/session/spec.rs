@@ -12,7 +12,9 @@ use super::Error;
 use nalgebra::Matrix3;
 
 use crate::deform::rotation_field::transform_rotation;
-use crate::deform::{ConstraintError, ConstraintPart, Constraints, Method, Weight, Weights};
+use crate::deform::{
+    ConstraintError, ConstraintPart, Constraints, FreeParts, Method, Weight, Weights,
+};
 use crate::mesh::trimesh::storable;
 
 /// A set of solver vertices (docs/http.md "selector").
@@ -75,6 +77,8 @@ pub struct SessionSpec {
     pub tolerance: f64,
     pub anchors: Option<Selector>,
     pub roi: Option<Selector>,
+    /// What parts that nothing holds do (docs/algorithms.md §1.5).
+    pub free_parts: FreeParts,
 }
 
 /// A handle resolved to solver vertices and absolute targets: what a session
@@ -319,6 +323,8 @@ pub fn constraints(
         handle_weight: weight,
         roi: roi.map(|r| r.to_vec()),
         projection: None,
+        // The session's policy is set by the caller, from its record.
+        free_parts: FreeParts::default(),
     }
 }
 

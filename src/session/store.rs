@@ -252,6 +252,7 @@ mod tests {
             last: LastSolve::default(),
             alignment: None,
             sketch: None,
+            free_parts: Default::default(),
         }
     }
 
