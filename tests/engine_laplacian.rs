@@ -9,7 +9,8 @@ use std::sync::Arc;
 
 use deformd::deform::laplacian::Laplacian;
 use deformd::deform::{
-    ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, Layout, Method, Params,
+    ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, FreeParts, Layout, Method,
+    Params,
     PreparedMethod, Weight, Weights,
 };
 use deformd::mesh::{Topology, TriMesh};
@@ -313,10 +314,15 @@ fn unconstrained_component_stays_at_rest() {
     let h = strip_handles(&a);
     for weights in [Weights::Uniform, Weights::Cotangent] {
         let mut d = deformer(&mesh, weights);
+        // With `rest` (by default it follows, tests/engine_free_parts.rs).
         for c in [
             hard(handles_to(&h, rot_z(0.7), &mesh)),
             soft(handles_to(&h, rot_z(0.7), &mesh), 10.0),
         ] {
+            let c = Constraints {
+                free_parts: FreeParts::Rest,
+                ..c
+            };
             let out = d.deform(&c).unwrap();
             let x = &out.solution.positions;
             assert!(all_finite(x));

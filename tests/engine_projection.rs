@@ -20,7 +20,8 @@ use deformd::deform::laplacian::Laplacian;
 use deformd::deform::lse::Lse;
 use deformd::deform::operators::{face_areas, gradient_operator};
 use deformd::deform::{
-    build_method, ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, Layout,
+    build_method, ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, FreeParts,
+    Layout,
     Method, Outcome, Params, PreparedMethod, Projection, SolverError, Weight, Weights,
 };
 use deformd::mesh::{templates, Topology, TriMesh};
@@ -562,7 +563,8 @@ fn new_targets_for_the_same_points_reuse_the_factorization() {
 
 // A part that only sketch points hold is not put at rest: it moves, and its
 // gauged vertex keeps the depth the solve starts from (a start lifted in
-// depth lifts the part by as much). A part with nothing stays at rest.
+// depth lifts the part by as much). A part with nothing stays at rest with
+// `free_parts: rest` (it follows by default, tests/engine_free_parts.rs).
 #[test]
 fn a_part_held_only_by_sketch_points_moves_and_keeps_its_gauged_depth() {
     let mesh = two_strips();
@@ -621,6 +623,7 @@ fn a_part_held_only_by_sketch_points_moves_and_keeps_its_gauged_depth() {
         // Without the sketch, the second part has nothing and stays at rest.
         let bare = Constraints {
             anchors: anchors.clone(),
+            free_parts: FreeParts::Rest,
             ..Default::default()
         };
         assert_eq!(layout(&mesh, &bare).components_at_rest(), 1);
