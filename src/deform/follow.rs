@@ -15,7 +15,6 @@
 //! keeps them while the free set stays the same; a solve then costs
 //! O(#neighbours + #part vertices) per free part.
 
-use std::collections::HashMap;
 use std::num::NonZero;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -91,31 +90,37 @@ impl Followers {
                 .ok()
                 .map(|t| (t, k))
         });
+        // Least squared distance to the current part per held vertex found
+        // (+∞ otherwise), and the ones found.
+        let mut best = vec![f64::INFINITY; held.len()];
+        let mut found = Vec::new();
         let parts = vertices
             .into_iter()
             .map(|vertices| {
                 let neighbours = match &tree {
                     Some((tree, k)) => {
-                        // Least squared distance to the part, per held vertex found.
-                        let mut best: HashMap<u32, f64> = HashMap::new();
                         for &c in &vertices {
-                            let found = tree
+                            let near = tree
                                 .query(&rest[c])
                                 .nearest_n::<SquaredEuclidean<f64>>(*k)
                                 .execute();
-                            for r in found {
-                                let d = best.entry(r.item).or_insert(f64::INFINITY);
-                                *d = d.min(r.distance);
+                            for r in near {
+                                let i = r.item as usize;
+                                if best[i] == f64::INFINITY {
+                                    found.push(i);
+                                }
+                                best[i] = best[i].min(r.distance);
                             }
                         }
-                        let mut ranked: Vec<(f64, usize)> = best
-                            .into_iter()
-                            .map(|(i, d)| (d, held[i as usize]))
+                        let mut ranked: Vec<(f64, usize)> = found
+                            .drain(..)
+                            .map(|i| (std::mem::replace(&mut best[i], f64::INFINITY), held[i]))
                             .collect();
                         ranked.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                         let mut n: Vec<usize> =
                             ranked.into_iter().take(k.get()).map(|(_, v)| v).collect();
                         n.sort_unstable();
+                        n.dedup();
                         n
                     }
                     None => Vec::new(),
@@ -231,7 +236,11 @@ mod tests {
         p.push(c);
         for i in 0..n {
             let a = std::f64::consts::TAU * i as f64 / n as f64;
-            p.push([c[0] + r * a.cos(), c[1] + r * a.sin(), c[2] + 0.1 * r * a.sin()]);
+            p.push([
+                c[0] + r * a.cos(),
+                c[1] + r * a.sin(),
+                c[2] + 0.1 * r * a.sin(),
+            ]);
         }
         for i in 0..n as u32 {
             t.push([o, o + 1 + i, o + 1 + (i + 1) % n as u32]);
@@ -287,7 +296,13 @@ mod tests {
             .positions
             .iter()
             .enumerate()
-            .map(|(v, &p)| if topo.component_of(v) == Some(1) { p } else { moved(p) })
+            .map(|(v, &p)| {
+                if topo.component_of(v) == Some(1) {
+                    p
+                } else {
+                    moved(p)
+                }
+            })
             .collect();
         f.apply(&m.positions, &mut x);
         let e = x
@@ -316,17 +331,16 @@ mod tests {
         // Shift the sliver and lift one vertex: a rotation about the line is
         // not determined by the rest neighbours, so the part only translates.
         let shift = [0.25, -0.5, 0.75];
-        for v in 0..4 {
-            let q = m.positions[v];
-            x[v] = [q[0] + shift[0], q[1] + shift[1], q[2] + shift[2]];
+        for (p, q) in x.iter_mut().zip(&m.positions).take(4) {
+            *p = [q[0] + shift[0], q[1] + shift[1], q[2] + shift[2]];
         }
         x[3][2] += 0.3;
         f.apply(&m.positions, &mut x);
         let mean_shift = [shift[0], shift[1], shift[2] + 0.3 / 4.0];
-        for v in 4..7 {
+        for (p, q) in x.iter().zip(&m.positions).skip(4) {
             for d in 0..3 {
-                let want = m.positions[v][d] + mean_shift[d];
-                assert!((x[v][d] - want).abs() < 1e-12, "{v} {d}: {:?}", x[v]);
+                let want = q[d] + mean_shift[d];
+                assert!((p[d] - want).abs() < 1e-12, "{d}: {p:?}");
             }
         }
     }
