@@ -11,7 +11,12 @@ use deformd::deform::{Constraints, Deformer, FreeParts, Method, Outcome, Params,
 use deformd::mesh::{templates, Topology, TriMesh};
 use nalgebra::{Rotation3, Vector3};
 
-const METHODS: [Method; 4] = [Method::Laplacian, Method::Lse, Method::Arap, Method::Gradient];
+const METHODS: [Method; 4] = [
+    Method::Laplacian,
+    Method::Lse,
+    Method::Arap,
+    Method::Gradient,
+];
 
 /// The built-in bar (y from 0 to 1) and, beside its top, the built-in
 /// sphere scaled to radius `r` around `centre`: two components, the bar's
@@ -144,11 +149,18 @@ fn v3(p: [f64; 3]) -> Vector3<f64> {
 fn solve(d: &mut Deformer, c: &Constraints, what: &str) -> Outcome {
     let out = d.deform(c).unwrap_or_else(|e| panic!("{what}: {e}"));
     assert!(
-        out.solution.positions.iter().flatten().all(|x| x.is_finite()),
+        out.solution
+            .positions
+            .iter()
+            .flatten()
+            .all(|x| x.is_finite()),
         "{what}: not finite"
     );
     out
 }
+
+/// Where a handle goes from its rest position.
+type Move = dyn Fn([f64; 3]) -> [f64; 3];
 
 fn translate(t: [f64; 3]) -> impl Fn([f64; 3]) -> [f64; 3] {
     move |p| [p[0] + t[0], p[1] + t[1], p[2] + t[2]]
@@ -171,7 +183,7 @@ fn bend(angle: f64) -> impl Fn([f64; 3]) -> [f64; 3] {
 fn the_mirror_moves_with_the_nearest_vertices_of_the_bar() {
     let case = Case::mirror();
     let near = case.nearest();
-    let moves: [(&str, Box<dyn Fn([f64; 3]) -> [f64; 3]>); 3] = [
+    let moves: [(&str, Box<Move>); 3] = [
         ("translate", Box::new(translate([0.3, 0.05, -0.2]))),
         ("bend", Box::new(bend(0.6))),
         ("bend back", Box::new(bend(-0.4))),
@@ -199,9 +211,16 @@ fn the_mirror_moves_with_the_nearest_vertices_of_the_bar() {
             let (a, b) = (t[0] as usize, t[1] as usize);
             let rest_len = (v3(case.rest()[a]) - v3(case.rest()[b])).norm();
             let len = (v3(x[a]) - v3(x[b])).norm();
-            assert!((len - rest_len).abs() < 1e-12, "{what}: {len} vs {rest_len}");
+            assert!(
+                (len - rest_len).abs() < 1e-12,
+                "{what}: {len} vs {rest_len}"
+            );
             // Handles are met: the part is not counted as a constraint.
-            assert!(out.max_constraint_error < 1e-6, "{what}: {}", out.max_constraint_error);
+            assert!(
+                out.max_constraint_error < 1e-6,
+                "{what}: {}",
+                out.max_constraint_error
+            );
         }
     }
 }
@@ -251,7 +270,10 @@ fn rest_keeps_the_mirror_where_it_was() {
             assert_ne!(x[v], case.rest()[v], "{method:?}: vertex {v} stayed");
         }
         let bar = case.bar_where(-1.0..=2.0);
-        assert!(bar.iter().all(|&v| x[v as usize] == y[v as usize]), "{method:?}");
+        assert!(
+            bar.iter().all(|&v| x[v as usize] == y[v as usize]),
+            "{method:?}"
+        );
         assert_eq!(a.max_constraint_error, b.max_constraint_error, "{method:?}");
         assert_eq!(a.solution.energy, b.solution.energy, "{method:?}");
     }
@@ -268,14 +290,24 @@ fn a_free_part_outside_the_roi_stays() {
             roi: Some(bar.clone()),
             ..case.drag(bend(0.5))
         };
-        let x = solve(&mut case.deformer(method), &outside, "outside").solution.positions;
-        assert!(case.part.iter().all(|&v| x[v] == case.rest()[v]), "{method:?}");
+        let x = solve(&mut case.deformer(method), &outside, "outside")
+            .solution
+            .positions;
+        assert!(
+            case.part.iter().all(|&v| x[v] == case.rest()[v]),
+            "{method:?}"
+        );
         let inside = Constraints {
             roi: Some(all.clone()),
             ..case.drag(bend(0.5))
         };
-        let x = solve(&mut case.deformer(method), &inside, "inside").solution.positions;
-        assert!(case.part.iter().all(|&v| x[v] != case.rest()[v]), "{method:?}");
+        let x = solve(&mut case.deformer(method), &inside, "inside")
+            .solution
+            .positions;
+        assert!(
+            case.part.iter().all(|&v| x[v] != case.rest()[v]),
+            "{method:?}"
+        );
     }
 }
 
@@ -294,7 +326,9 @@ fn collinear_neighbours_give_a_finite_translation() {
     .unwrap();
     let held = merge(&bar, &ribbon, |p| p);
     let sphere = templates::builtin("sphere").unwrap();
-    let mesh = merge(&held, &sphere, |p| [2.3 + 0.04 * p[0], 0.56 + 0.04 * p[1], 0.04 * p[2]]);
+    let mesh = merge(&held, &sphere, |p| {
+        [2.3 + 0.04 * p[0], 0.56 + 0.04 * p[1], 0.04 * p[2]]
+    });
     let topology = Topology::build(&mesh);
     assert_eq!(topology.component_count(), 3);
     let nb = bar.positions.len();
@@ -347,6 +381,8 @@ fn neighbour_sets_follow_the_free_set() {
     anchored.anchors.extend(case.part.iter().map(|&v| v as u32));
     let z = solve(&mut d, &anchored, "anchored").solution.positions;
     assert!(case.part.iter().all(|&v| z[v] == case.rest()[v]));
-    let w = solve(&mut d, &case.drag(bend(0.3)), "again").solution.positions;
+    let w = solve(&mut d, &case.drag(bend(0.3)), "again")
+        .solution
+        .positions;
     assert_eq!(&w, x);
 }

@@ -10,8 +10,7 @@ use std::sync::Arc;
 use deformd::deform::laplacian::Laplacian;
 use deformd::deform::{
     ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, FreeParts, Layout, Method,
-    Params,
-    PreparedMethod, Weight, Weights,
+    Params, PreparedMethod, Weight, Weights,
 };
 use deformd::mesh::{Topology, TriMesh};
 

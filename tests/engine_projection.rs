@@ -21,8 +21,7 @@ use deformd::deform::lse::Lse;
 use deformd::deform::operators::{face_areas, gradient_operator};
 use deformd::deform::{
     build_method, ConstraintError, ConstraintPart, Constraints, DeformError, Deformer, FreeParts,
-    Layout,
-    Method, Outcome, Params, PreparedMethod, Projection, SolverError, Weight, Weights,
+    Layout, Method, Outcome, Params, PreparedMethod, Projection, SolverError, Weight, Weights,
 };
 use deformd::mesh::{templates, Topology, TriMesh};
 use deformd::sketch::{Frame, Plane, View};

@@ -120,7 +120,10 @@ async fn an_unknown_free_parts_value_is_refused_at_its_field() {
         (json!(1), "invalid-type"),
     ] {
         let r = app
-            .post_json("/v1/sessions", &json!({"template": "bar", "free_parts": bad}))
+            .post_json(
+                "/v1/sessions",
+                &json!({"template": "bar", "free_parts": bad}),
+            )
             .await;
         let p = problem(r, 422, kind).await;
         assert_eq!(p["field"], "/free_parts", "{p}");

@@ -502,8 +502,7 @@ impl Layout {
         let free: Vec<usize> = (0..ncomp).filter(|&k| !held[k]).collect();
         // Free components follow when asked to and when there is held
         // geometry to follow.
-        let follow =
-            c.free_parts == FreeParts::Follow && !free.is_empty() && free.len() < ncomp;
+        let follow = c.free_parts == FreeParts::Follow && !free.is_empty() && free.len() < ncomp;
         let (components_at_rest, following_components, following) = if follow {
             let following = (0..n)
                 .filter(|&v| topology.component_of(v).is_some_and(|k| !held[k]))
