@@ -245,5 +245,6 @@ fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> 
         alignment: None,
         sketch: None,
         solved_revision: None,
+        free_parts: spec.free_parts,
     })
 }

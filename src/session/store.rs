@@ -253,6 +253,7 @@ mod tests {
             alignment: None,
             sketch: None,
             solved_revision: None,
+            free_parts: Default::default(),
         }
     }
 
