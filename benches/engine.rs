@@ -33,7 +33,7 @@ use std::time::Instant;
 use deformd::deform::operators::{cotangent_entries, cotangent_laplacian};
 use deformd::deform::{build_method, Constraints, Layout, Method, Params, PreparedMethod, Weights};
 use deformd::mesh::io::obj::read_obj;
-use deformd::mesh::io::{Asset, ExportFormat};
+use deformd::mesh::io::{Asset, ExportFormat, Format};
 use deformd::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, Vector3};
 
@@ -282,6 +282,7 @@ fn main() {
         "arap 1it",
         "arap 10it",
         "glb",
+        "glb authored",
         "glb KiB",
         "lap nnzL",
         "arap nnzL",
@@ -423,10 +424,21 @@ fn main() {
             .map(|(_, x, _)| x)
             .unwrap_or_else(|_| rest.clone());
         let (t_glb, glb) = timed(reps, || asset.export(&x, ExportFormat::Glb));
+        // The same mesh uploaded as glTF: its stored normals are turned with
+        // the deformation (one fitted rotation per vertex) instead of being
+        // recomputed.
+        let t_authored = glb
+            .as_ref()
+            .ok()
+            .and_then(|_| asset.export_rest(ExportFormat::Glb).ok())
+            .and_then(|b| Asset::import(&b, Format::Glb, usize::MAX).ok())
+            .map_or(f64::NAN, |uploaded| {
+                timed(reps, || uploaded.export(&x, ExportFormat::Glb)).0
+            });
         let glb_kib = glb.map(|b| b.len() as f64 / 1024.0).unwrap_or(f64::NAN);
 
         println!(
-            "{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {} | {} | {:.6} | {:.6}",
+            "{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {} | {} | {:.6} | {:.6}",
             case.name,
             mesh.positions.len(),
             mesh.triangles.len(),
@@ -440,6 +452,7 @@ fn main() {
             ms(t1),
             ms(t10),
             ms(t_glb),
+            ms(t_authored),
             glb_kib,
             lap_len,
             arap_len,

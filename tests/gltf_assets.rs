@@ -88,23 +88,7 @@ struct Drawn {
 /// Parse a GLB or .gltf with the `gltf` crate (buffers: BIN chunk or data
 /// URIs) and list the primitives drawn by the default scene, depth first.
 fn read_with_gltf(bytes: &[u8]) -> (Value, Vec<Drawn>) {
-    let g = gltf::Gltf::from_slice(bytes).expect("the export parses with the gltf crate");
-    let json: Value = if bytes.starts_with(b"glTF") {
-        let glb = gltf::binary::Glb::from_slice(bytes).unwrap();
-        serde_json::from_slice(&glb.json).unwrap()
-    } else {
-        serde_json::from_slice(bytes).unwrap()
-    };
-    let buffers: Vec<Vec<u8>> = g
-        .buffers()
-        .map(|b| match b.source() {
-            gltf::buffer::Source::Bin => g.blob.clone().unwrap(),
-            gltf::buffer::Source::Uri(u) => {
-                let p = u.split_once(";base64,").unwrap().1;
-                base64::engine::general_purpose::STANDARD.decode(p).unwrap()
-            }
-        })
-        .collect();
+    let (g, json, buffers) = parse_gltf(bytes);
     let mut out = Vec::new();
     let scene = g.default_scene().or_else(|| g.scenes().next()).unwrap();
     let mut stack: Vec<gltf::Node> = scene.nodes().collect();

@@ -6,13 +6,12 @@
 
 use std::collections::BTreeSet;
 
-use base64::Engine;
 use deformd::mesh::io::{Asset, ExportFormat, Format};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde_json::Value;
 
 mod assets;
-use assets::authored::{authored_assets, HARD_EDGE_NODE};
+use assets::authored::{authored_assets, parse_gltf, HARD_EDGE_NODE};
 
 /// What one exported primitive stores (local space).
 struct Stored {
@@ -23,22 +22,7 @@ struct Stored {
 }
 
 fn read(bytes: &[u8]) -> Stored {
-    let doc = gltf::Gltf::from_slice(bytes).expect("the export parses");
-    let buffers: Vec<Vec<u8>> = doc
-        .buffers()
-        .map(|b| match b.source() {
-            gltf::buffer::Source::Bin => doc.blob.clone().unwrap(),
-            gltf::buffer::Source::Uri(u) => {
-                let p = u.split_once(";base64,").unwrap().1;
-                base64::engine::general_purpose::STANDARD.decode(p).unwrap()
-            }
-        })
-        .collect();
-    let json: Value = if bytes.starts_with(b"glTF") {
-        serde_json::from_slice(&gltf::binary::Glb::from_slice(bytes).unwrap().json).unwrap()
-    } else {
-        serde_json::from_slice(bytes).unwrap()
-    };
+    let (doc, json, buffers) = parse_gltf(bytes);
     let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
     let r = prim.reader(|b| Some(&buffers[b.index()][..]));
     Stored {

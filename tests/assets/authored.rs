@@ -25,6 +25,28 @@ pub fn gltf_with_buffers(mut doc: Value, buffers: &[Vec<u8>]) -> Vec<u8> {
     serde_json::to_vec(&doc).unwrap()
 }
 
+/// A glTF file as parsed by the `gltf` crate: its JSON tree and the bytes of
+/// every buffer (the GLB BIN chunk or decoded data URIs).
+pub fn parse_gltf(bytes: &[u8]) -> (gltf::Gltf, Value, Vec<Vec<u8>>) {
+    let g = gltf::Gltf::from_slice(bytes).expect("the file parses with the gltf crate");
+    let json: Value = if bytes.starts_with(b"glTF") {
+        serde_json::from_slice(&gltf::binary::Glb::from_slice(bytes).unwrap().json).unwrap()
+    } else {
+        serde_json::from_slice(bytes).unwrap()
+    };
+    let buffers = g
+        .buffers()
+        .map(|b| match b.source() {
+            gltf::buffer::Source::Bin => g.blob.clone().unwrap(),
+            gltf::buffer::Source::Uri(u) => {
+                let p = u.split_once(";base64,").unwrap().1;
+                base64::engine::general_purpose::STANDARD.decode(p).unwrap()
+            }
+        })
+        .collect();
+    (g, json, buffers)
+}
+
 pub fn f32_bytes(v: &[f32]) -> Vec<u8> {
     bytemuck::cast_slice(v).to_vec()
 }

@@ -18,7 +18,7 @@ use serde_json::Value;
 
 pub mod authored;
 #[allow(unused_imports)] // not every test file that includes this module builds assets
-pub use authored::{f32_bytes, gltf_with_buffers};
+pub use authored::{f32_bytes, gltf_with_buffers, parse_gltf};
 
 /// (file stem, welded solver vertices, triangles), from the table of
 /// tests/data/gltf/SOURCES.md.
