@@ -2,7 +2,7 @@
 //! docs/algorithms.md §4 and §13: rest and translation are exact, a rigid motion
 //! is a fixed point and is reached from rest, the energy never increases,
 //! the factorization is reused, soft tends to hard. (The rotation fitting
-//! has its own tests in `deform::rotations`.)
+//! has its own tests in `mesh::rotation`.)
 //! Reference figures come from the numpy oracle
 //! `tests/oracle/numpy/t3_arap.py` / `t3b.py` on the same strip.
 

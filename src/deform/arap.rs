@@ -21,7 +21,7 @@
 //! iteration count and tolerance (CGAL's `deform(iterations, tolerance)`).
 //!
 //! Iteration semantics: each iteration runs the local step (best rotations
-//! `R_i` for the *current* positions, [`rotations`](crate::deform::rotations))
+//! `R_i` for the *current* positions, [`rotation`](crate::mesh::rotation))
 //! and then the global step (new positions for those rotations), libigl's
 //! order (`arap_solve`). The
 //! current positions start as the caller's `initial` (the previous solution,
@@ -62,9 +62,9 @@ use rayon::prelude::*;
 
 use crate::deform::operators::cotangent_weights;
 use crate::deform::prepared::KeyedSystem;
-use crate::deform::rotations::{best_rotation, best_rotation_from, covariance};
 use crate::deform::solver::{sparse_from_triplets, FactorLayout, SparseMatrix};
 use crate::deform::{DeformError, Layout, PreparedMethod, Solution, SolverError, Weights};
+use crate::mesh::rotation::{best_rotation, best_rotation_from, covariance};
 use crate::mesh::{Topology, TriMesh};
 
 /// Vertices per rayon task in the local step, the right-hand side and the energy.

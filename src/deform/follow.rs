@@ -20,7 +20,7 @@ use std::num::NonZero;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::deform::rotations::best_rotation;
+use crate::mesh::rotation::best_rotation;
 use crate::mesh::Topology;
 
 /// Held vertices each free part follows.

@@ -44,7 +44,6 @@ pub mod lse;
 pub mod operators;
 pub mod prepared;
 pub mod rotation_field;
-pub mod rotations;
 pub mod solver;
 
 use std::sync::Arc;

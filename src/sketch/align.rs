@@ -49,7 +49,7 @@ use nalgebra::{
 use thiserror::Error;
 
 use super::view::Frame;
-use crate::deform::rotations::best_rotation;
+use crate::mesh::rotation::best_rotation;
 
 /// Fewest correspondences (with positive weight) [`align`] accepts: the
 /// affine initialisation has 8 unknowns, and the thesis asks for 4 too.

@@ -21,7 +21,7 @@
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use crate::mesh::rotation::{best_rotation, covariance};
+use crate::mesh::rotation::{best_rotation_from, covariance};
 use crate::mesh::Topology;
 
 /// Vertices per rayon task.
@@ -55,7 +55,9 @@ pub(crate) fn vertex_rotations(
                         [yj[0] - yi[0], yj[1] - yi[1], yj[2] - yi[2]],
                     )
                 }));
-                *slot = Some(best_rotation(&s));
+                // Most vertices turn little: Newton from the identity, certified,
+                // else the SVD (same answer to ~1e-12).
+                *slot = Some(best_rotation_from(&s, &Matrix3::identity()));
             }
         });
     out
