@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use deformd::deform::{Constraints, Deformer, Followers, FreeParts, Method, Params, Weights};
 use deformd::mesh::io::obj::read_obj;
-use deformd::mesh::{templates, Topology, TriMesh};
+use deformd::mesh::{templates, Connectivity, Topology, TriMesh};
 
 #[allow(dead_code)]
 mod common;
@@ -88,9 +88,14 @@ fn main() {
     );
 
     let build = timed(reps, || {
-        std::hint::black_box(Followers::build(&mesh.positions, &topology, &free));
+        std::hint::black_box(Followers::build(
+            &mesh.positions,
+            &topology,
+            Connectivity::Vertex,
+            &free,
+        ));
     });
-    let followers = Followers::build(&mesh.positions, &topology, &free);
+    let followers = Followers::build(&mesh.positions, &topology, Connectivity::Vertex, &free);
     let mut x = mesh.positions.clone();
     let apply = timed(reps, || followers.apply(&mesh.positions, &mut x));
     println!("neighbour sets (once per free set): {:.3} ms", build * 1e3);

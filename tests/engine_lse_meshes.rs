@@ -8,9 +8,14 @@ use std::collections::HashMap;
 
 use deformd::deform::lse::Lse;
 use deformd::deform::operators::cotangent_weights;
-use deformd::deform::{Constraints, Layout, PreparedMethod, Weights};
+use std::sync::Arc;
+
+use deformd::deform::follow::NEIGHBOURS;
+use deformd::deform::{
+    Constraints, Deformer, FreeParts, Layout, Method, Params, PreparedMethod, Weights,
+};
 use deformd::mesh::io::obj::read_obj;
-use deformd::mesh::{Topology, TriMesh};
+use deformd::mesh::{Connectivity, Topology, TriMesh};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 mod oracle;
@@ -181,6 +186,17 @@ fn suzanne_eyes_need_their_own_constraints() {
             .count();
         assert_eq!(shared, 1);
     }
+    // The topology's pieces are these parts, each shared vertex in the head.
+    assert_eq!(topo.part_count(Connectivity::Edge), 3);
+    for (k, part) in parts.iter().enumerate() {
+        let own: Vec<u32> = (0..mesh.positions.len() as u32)
+            .filter(|&v| {
+                topo.part_of(Connectivity::Edge, v as usize)
+                    == topo.part_of(Connectivity::Edge, part[1] as usize)
+            })
+            .collect();
+        assert_eq!(own.len(), if k == 0 { part.len() } else { part.len() - 1 });
+    }
     for w in [Weights::Uniform, Weights::Cotangent] {
         let lse = Lse::new(&mesh, &topo, w);
         let ev = spectrum(&lse);
@@ -191,5 +207,107 @@ fn suzanne_eyes_need_their_own_constraints() {
             .flat_map(|p| three_spread(&mesh.positions, p))
             .collect();
         check_similarity(&mesh, &topo, w, &held, 1e-9);
+    }
+}
+
+/// The reported failure: lse on Suzanne with anchors and a handle on the head
+/// only. A `Deformer` takes pieces joined at one vertex as parts of their own
+/// (docs/algorithms.md §3.6): the eyes, which nothing holds, are eliminated
+/// in the solve and then follow the head (§1.5), so every request solves
+/// with either weighting; with `free_parts: rest` they stay at rest.
+#[test]
+fn suzanne_solves_with_the_head_held_and_the_eyes_follow() {
+    let mesh = Arc::new(load("suzanne"));
+    let topo = Arc::new(Topology::build(&mesh));
+    let rest = &mesh.positions;
+    let piece = |k: usize| -> Vec<u32> {
+        (0..rest.len() as u32)
+            .filter(|&v| topo.part_of(Connectivity::Edge, v as usize) == Some(k))
+            .collect()
+    };
+    let head = (0..3).max_by_key(|&k| piece(k).len()).unwrap();
+    let head_vertices = piece(head);
+    let eyes: Vec<Vec<usize>> = (0..3)
+        .filter(|&k| k != head)
+        .map(|k| piece(k).into_iter().map(|v| v as usize).collect())
+        .collect();
+    assert_eq!(eyes.len(), 2);
+    // Anchor the head's left fifth (in x, the left ear), lift its right fifth.
+    let xs: Vec<f64> = head_vertices.iter().map(|&v| rest[v as usize][0]).collect();
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
+            (a.min(y), b.max(y))
+        });
+    let d = diag(rest);
+    let mut anchors = Vec::new();
+    let mut handles = Vec::new();
+    for &v in &head_vertices {
+        let p = rest[v as usize];
+        if p[0] < lo + 0.2 * (hi - lo) {
+            anchors.push(v);
+        } else if p[0] > hi - 0.2 * (hi - lo) {
+            handles.push((v, [p[0], p[1] + 0.1 * d, p[2] + 0.02 * d]));
+        }
+    }
+    let mean_disp = |x: &[[f64; 3]], set: &[usize]| {
+        set.iter()
+            .map(|&v| Vector3::from(x[v]) - Vector3::from(rest[v]))
+            .sum::<Vector3<f64>>()
+            / set.len() as f64
+    };
+    for w in [Weights::Uniform, Weights::Cotangent] {
+        for free_parts in [FreeParts::Follow, FreeParts::Rest] {
+            let params = Params {
+                method: Method::Lse,
+                weights: w,
+                ..Default::default()
+            };
+            let mut deformer = Deformer::new(mesh.clone(), topo.clone(), params);
+            let c = Constraints {
+                anchors: anchors.clone(),
+                handles: handles.clone(),
+                free_parts,
+                ..Default::default()
+            };
+            let out = deformer
+                .deform(&c)
+                .unwrap_or_else(|e| panic!("{w:?} {free_parts:?}: {e}"));
+            let x = &out.solution.positions;
+            assert!(x.iter().flatten().all(|c| c.is_finite()));
+            assert!(out.max_constraint_error < 1e-9 * d, "{w:?}: handles met");
+            let mut checked = 0;
+            for eye in &eyes {
+                let moved = mean_disp(x, eye);
+                if free_parts == FreeParts::Rest {
+                    assert_eq!(moved.norm(), 0.0, "{w:?}: eye at rest");
+                    continue;
+                }
+                // The head vertices nearest to the eye.
+                let dist = |h: u32| {
+                    eye.iter()
+                        .map(|&c| (Vector3::from(rest[h as usize]) - Vector3::from(rest[c])).norm())
+                        .fold(f64::INFINITY, f64::min)
+                };
+                let mut near: Vec<(f64, usize)> = head_vertices
+                    .iter()
+                    .map(|&h| (dist(h), h as usize))
+                    .collect();
+                near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                let near: Vec<usize> = near.iter().take(NEIGHBOURS).map(|n| n.1).collect();
+                let around = mean_disp(x, &near);
+                // Checked where the head moves by more than 1 % of the diagonal.
+                if around.norm() > 0.01 * d {
+                    checked += 1;
+                    assert!(
+                        (moved - around).norm() <= 0.5 * around.norm(),
+                        "{w:?}: eye moved {moved} against {around} around it"
+                    );
+                }
+            }
+            if free_parts == FreeParts::Follow {
+                assert!(checked >= 1, "{w:?}: an eye where the head moves");
+            }
+        }
     }
 }

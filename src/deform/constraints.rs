@@ -33,7 +33,7 @@ use faer::Mat;
 use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
-use crate::mesh::Topology;
+use crate::mesh::{Connectivity, Topology};
 
 /// A soft-handle weight: a finite number `> 0`.
 #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
@@ -397,6 +397,19 @@ impl Layout {
         topology: &Topology,
         c: &Constraints,
     ) -> Result<Layout, ConstraintError> {
+        Layout::resolve_by(rest, topology, Connectivity::Vertex, c)
+    }
+
+    /// [`resolve`](Self::resolve) with "part" (for the policy on parts
+    /// nothing holds) meaning the parts of `topology` under `parts`: lse
+    /// takes pieces joined at a single vertex as parts of their own, since
+    /// each has its own similarity (docs/algorithms.md §3.6).
+    pub fn resolve_by(
+        rest: &[[f64; 3]],
+        topology: &Topology,
+        parts: Connectivity,
+        c: &Constraints,
+    ) -> Result<Layout, ConstraintError> {
         let n = rest.len();
         let out_of_range = |part: fn(usize) -> ConstraintPart| {
             move |(k, index)| ConstraintError::IndexOutOfRange {
@@ -463,12 +476,12 @@ impl Layout {
         // Unreferenced vertices and components with nothing holding them
         // stay at rest; a projected point holds its component (its depth is
         // gauged).
-        let ncomp = topology.component_count();
+        let ncomp = topology.part_count(parts);
         let mut held = vec![false; ncomp];
         // Per component: its free projected vertices, in vertex order.
         let mut pulled_in: Vec<Vec<usize>> = vec![Vec::new(); ncomp];
         for (v, r) in roles.iter().enumerate() {
-            if let Some(comp) = topology.component_of(v) {
+            if let Some(comp) = topology.part_of(parts, v) {
                 let pulled = projected
                     .as_ref()
                     .is_some_and(|(_, e)| e[v].is_some() && *r == Role::Free);
@@ -488,12 +501,12 @@ impl Layout {
             .collect();
         gauge_groups.sort_unstable_by_key(|g| g[0]);
         for g in &gauge_groups {
-            if let Some(comp) = topology.component_of(g[0]) {
+            if let Some(comp) = topology.part_of(parts, g[0]) {
                 held[comp] = true;
             }
         }
         for (v, r) in roles.iter_mut().enumerate() {
-            match topology.component_of(v) {
+            match topology.part_of(parts, v) {
                 None => *r = Role::Rest,
                 Some(comp) if !held[comp] => *r = Role::Rest,
                 _ => {}
@@ -505,7 +518,7 @@ impl Layout {
         let follow = c.free_parts == FreeParts::Follow && !free.is_empty() && free.len() < ncomp;
         let (components_at_rest, following_components, following) = if follow {
             let following = (0..n)
-                .filter(|&v| topology.component_of(v).is_some_and(|k| !held[k]))
+                .filter(|&v| topology.part_of(parts, v).is_some_and(|k| !held[k]))
                 .collect();
             (0, free, following)
         } else {

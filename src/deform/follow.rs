@@ -21,7 +21,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Vector3};
 
 use crate::mesh::rotation::best_rotation;
-use crate::mesh::Topology;
+use crate::mesh::{Connectivity, Topology};
 
 /// Held vertices each free part follows.
 pub const NEIGHBOURS: usize = 32;
@@ -62,14 +62,19 @@ impl Followers {
     /// held vertices of `c` (if `h` is among the nearest to `C`, realised at
     /// `c*`, any held vertex nearer to `c*` is nearer to `C` too), so one
     /// k-d tree query per vertex of `C` finds them exactly.
-    pub fn build(rest: &[[f64; 3]], topology: &Topology, components: &[usize]) -> Followers {
-        let mut is_free = vec![false; topology.component_count()];
+    pub fn build(
+        rest: &[[f64; 3]],
+        topology: &Topology,
+        parts: Connectivity,
+        components: &[usize],
+    ) -> Followers {
+        let mut is_free = vec![false; topology.part_count(parts)];
         for &k in components {
             if let Some(f) = is_free.get_mut(k) {
                 *f = true;
             }
         }
-        let mut slot = vec![usize::MAX; topology.component_count()];
+        let mut slot = vec![usize::MAX; topology.part_count(parts)];
         for (i, &k) in components.iter().enumerate() {
             if k < slot.len() {
                 slot[k] = i;
@@ -78,7 +83,7 @@ impl Followers {
         let mut vertices = vec![Vec::new(); components.len()];
         let mut held = Vec::new();
         for v in 0..rest.len() {
-            match topology.component_of(v) {
+            match topology.part_of(parts, v) {
                 Some(k) if is_free[k] => vertices[slot[k]].push(v),
                 Some(_) => held.push(v),
                 None => {}
@@ -262,7 +267,7 @@ mod tests {
     fn neighbours_are_the_nearest_held_vertices_by_brute_force() {
         let (m, topo) = three_fans();
         assert_eq!(topo.component_count(), 3);
-        let f = Followers::build(&m.positions, &topo, &[1]);
+        let f = Followers::build(&m.positions, &topo, Connectivity::Vertex, &[1]);
         let part: Vec<usize> = (0..m.positions.len())
             .filter(|&v| topo.component_of(v) == Some(1))
             .collect();
@@ -284,7 +289,7 @@ mod tests {
     #[test]
     fn a_rigid_motion_of_the_neighbours_moves_the_part_with_them() {
         let (m, topo) = three_fans();
-        let f = Followers::build(&m.positions, &topo, &[1]);
+        let f = Followers::build(&m.positions, &topo, Connectivity::Vertex, &[1]);
         let r = Rotation3::from_euler_angles(0.4, -0.3, 1.2).into_inner();
         let t = Vector3::new(0.5, -2.0, 3.0);
         let moved = |p: [f64; 3]| {
@@ -324,7 +329,7 @@ mod tests {
         let t = vec![[0, 1, 3], [1, 2, 3], [4, 5, 6]];
         let m = TriMesh::new(p, t).unwrap();
         let topo = Topology::build(&m);
-        let f = Followers::build(&m.positions, &topo, &[1]);
+        let f = Followers::build(&m.positions, &topo, Connectivity::Vertex, &[1]);
         assert_eq!(f.neighbours(0), &[0, 1, 2, 3]);
         assert!(!f.parts[0].rotates);
         let mut x = m.positions.clone();
@@ -348,7 +353,7 @@ mod tests {
     #[test]
     fn a_part_with_nothing_held_stays_and_nan_never_appears_from_rest() {
         let (m, topo) = three_fans();
-        let f = Followers::build(&m.positions, &topo, &[0, 1, 2]);
+        let f = Followers::build(&m.positions, &topo, Connectivity::Vertex, &[0, 1, 2]);
         assert!(f.neighbours(0).is_empty());
         let mut x = m.positions.clone();
         f.apply(&m.positions, &mut x);

@@ -59,7 +59,7 @@ pub use follow::Followers;
 pub use prepared::KeyedSystem;
 pub use solver::SolverError;
 
-use crate::mesh::{Topology, TriMesh};
+use crate::mesh::{Connectivity, Topology, TriMesh};
 
 /// Deformation method. Its [`name`](Method::name) is how requests and stored
 /// session records spell it (serde uses the same names).
@@ -289,6 +289,17 @@ impl Deformer {
         &self.params
     }
 
+    /// What a "part" is for the policy on parts nothing holds: a connected
+    /// component, except for lse, where pieces joined to the rest at a
+    /// single vertex are parts of their own (each has its own similarity,
+    /// docs/algorithms.md §3.6).
+    fn parts(&self) -> Connectivity {
+        match self.params.method {
+            Method::Lse => Connectivity::Edge,
+            _ => Connectivity::Vertex,
+        }
+    }
+
     pub fn mesh(&self) -> &Arc<TriMesh> {
         &self.mesh
     }
@@ -302,7 +313,7 @@ impl Deformer {
     /// The layout is compared once with the current factorization and
     /// remembers whether it fits, so the calls below need no comparison.
     pub fn layout(&self, c: &Constraints) -> Result<Layout, DeformError> {
-        let mut layout = Layout::resolve(&self.mesh.positions, &self.topology, c)?;
+        let mut layout = Layout::resolve_by(&self.mesh.positions, &self.topology, self.parts(), c)?;
         let system = self.method.system();
         if system.fits(&layout) {
             layout.set_stamp(system.stamp());
@@ -377,10 +388,11 @@ impl Deformer {
         if free.is_empty() {
             return;
         }
+        let parts = self.parts();
         let rest = &self.mesh.positions;
         let followers = match &mut self.followers {
             Some(f) if f.fits(free) => f,
-            slot => slot.insert(Followers::build(rest, &self.topology, free)),
+            slot => slot.insert(Followers::build(rest, &self.topology, parts, free)),
         };
         followers.apply(rest, positions);
     }

@@ -9,6 +9,6 @@ pub mod topology;
 pub mod trimesh;
 pub mod weld;
 
-pub use topology::Topology;
+pub use topology::{Connectivity, Topology};
 pub use trimesh::{MeshError, TriMesh};
 pub use weld::{weld, Welded};

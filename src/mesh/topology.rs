@@ -41,6 +41,23 @@ pub struct Topology {
     /// #V component of each vertex, `NONE` for unreferenced vertices.
     component: Vec<u32>,
     component_count: usize,
+    /// #V piece of each vertex (see [`Topology::part_of`]), `NONE` for
+    /// unreferenced vertices.
+    piece: Vec<u32>,
+    piece_count: usize,
+}
+
+/// What joins faces into one part of a mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Connectivity {
+    /// Faces sharing a vertex: the connected components.
+    #[default]
+    Vertex,
+    /// Faces sharing an edge: *pieces*. Pieces that touch only at a vertex
+    /// (a non-manifold vertex, such as where welding joins an eye to a head
+    /// at one position) are separate, and that vertex belongs to the
+    /// largest of them (most faces; ties to the one met first).
+    Edge,
 }
 
 /// One face-edge incidence, bucketed by the smaller vertex of the edge.
@@ -194,6 +211,8 @@ impl Topology {
         // Boundary edges directed as their single face traverses them.
         let mut boundary: Vec<[u32; 2]> = Vec::new();
         let mut non_manifold_edges = 0usize;
+        // Faces sharing an edge are one piece.
+        let mut face_sets = DisjointSets::new(mesh.triangles.len());
         for lo in 0..nv {
             let bucket = &mut inc[inc_off[lo]..inc_off[lo + 1]];
             bucket.sort_unstable_by_key(|i| (i.other, i.face));
@@ -205,6 +224,9 @@ impl Topology {
                     e += 1;
                 }
                 let count = e - s;
+                for i in &bucket[s + 1..e] {
+                    face_sets.union(bucket[s].face, i.face);
+                }
                 edges.push([lo as u32, hi]);
                 edge_face_count.push(count as u32);
                 if count == 1 {
@@ -252,6 +274,29 @@ impl Topology {
             component[v] = root_label[r];
         }
 
+        // --- Pieces: each vertex in the largest edge-connected piece of its
+        // faces, numbered in order of each piece's smallest vertex. ---
+        let mut piece_label = vec![NONE; mesh.triangles.len()];
+        let mut piece = vec![NONE; nv];
+        let mut piece_count = 0usize;
+        for v in 0..nv {
+            let mut best: Option<(u32, u32)> = None; // (faces, root)
+            for &f in &vf[vf_off[v]..vf_off[v + 1]] {
+                let r = face_sets.find(f);
+                let size = face_sets.size[r as usize];
+                if best.is_none_or(|(s, _)| size > s) {
+                    best = Some((size, r));
+                }
+            }
+            if let Some((_, r)) = best {
+                if piece_label[r as usize] == NONE {
+                    piece_label[r as usize] = piece_count as u32;
+                    piece_count += 1;
+                }
+                piece[v] = piece_label[r as usize];
+            }
+        }
+
         let boundary_edge_count = boundary.len();
         let boundary_loops = chain_boundary(nv, &boundary);
 
@@ -270,6 +315,8 @@ impl Topology {
             non_manifold_edges,
             component,
             component_count,
+            piece,
+            piece_count,
         }
     }
 
@@ -288,14 +335,34 @@ impl Topology {
         self.component_count
     }
 
+    /// Number of parts of the mesh under `by` (for [`Connectivity::Vertex`],
+    /// [`component_count`](Self::component_count)).
+    pub fn part_count(&self, by: Connectivity) -> usize {
+        match by {
+            Connectivity::Vertex => self.component_count,
+            Connectivity::Edge => self.piece_count,
+        }
+    }
+
+    /// Part of vertex `v` under `by`, in `0..part_count(by)`, numbered in
+    /// order of each part's smallest vertex; `None` for unreferenced
+    /// vertices (and `v` out of range). Every part has a vertex.
+    pub fn part_of(&self, by: Connectivity, v: usize) -> Option<usize> {
+        let labels = match by {
+            Connectivity::Vertex => &self.component,
+            Connectivity::Edge => &self.piece,
+        };
+        match labels.get(v) {
+            Some(&c) if c != NONE => Some(c as usize),
+            _ => None,
+        }
+    }
+
     /// Component of vertex `v` in `0..component_count()`, numbered in order of
     /// each component's smallest vertex; `None` for unreferenced vertices (and
     /// for `v` out of range).
     pub fn component_of(&self, v: usize) -> Option<usize> {
-        match self.component.get(v) {
-            Some(&c) if c != NONE => Some(c as usize),
-            _ => None,
-        }
+        self.part_of(Connectivity::Vertex, v)
     }
 
     /// #E by 2 sorted unique undirected edges, each `[a, b]` with `a < b`.
@@ -505,6 +572,27 @@ mod tests {
         assert_eq!(top.boundary_loops().len(), 2);
         assert!(top.neighbors(3).is_empty());
         assert!(top.neighbors(1000).is_empty());
+    }
+
+    #[test]
+    fn pieces_split_where_parts_touch_at_one_vertex() {
+        // A two-triangle quad (0 1 2 3) and a triangle (3 4 5) hanging from
+        // its vertex 3: one component, two pieces; vertex 3 belongs to the
+        // quad (more faces). Vertex 6 is unused.
+        let top = Topology::build(&mesh(7, &[[0, 1, 2], [0, 2, 3], [3, 4, 5]]));
+        assert_eq!(top.component_count(), 1);
+        assert_eq!(top.part_count(Connectivity::Vertex), 1);
+        assert_eq!(top.part_count(Connectivity::Edge), 2);
+        let pieces: Vec<Option<usize>> =
+            (0..7).map(|v| top.part_of(Connectivity::Edge, v)).collect();
+        assert_eq!(
+            pieces,
+            [Some(0), Some(0), Some(0), Some(0), Some(1), Some(1), None]
+        );
+        // Faces sharing an edge, even a non-manifold one, are one piece.
+        let fin = Topology::build(&mesh(5, &[[0, 1, 2], [1, 0, 3], [0, 1, 4]]));
+        assert_eq!(fin.part_count(Connectivity::Edge), 1);
+        assert_eq!(fin.non_manifold_edges(), 1);
     }
 
     #[test]
