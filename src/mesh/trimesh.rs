@@ -217,6 +217,24 @@ fn is_degenerate(positions: &[[f64; 3]], t: &[u32; 3]) -> bool {
 }
 
 #[cfg(test)]
+impl TriMesh {
+    /// The tetrahedron on the origin and the three unit points, outward
+    /// faces: a fixture for unit tests.
+    pub(crate) fn unit_tetrahedron() -> TriMesh {
+        TriMesh::new(
+            vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ],
+            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+        )
+        .unwrap()
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -296,15 +314,7 @@ mod tests {
 
     #[test]
     fn bbox_volume_area_of_unit_tetrahedron() {
-        let m = tri(
-            vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        );
+        let m = TriMesh::unit_tetrahedron();
         assert_eq!(m.bbox(), ([0.0; 3], [1.0; 3]));
         assert!((m.signed_volume() - 1.0 / 6.0).abs() < 1e-15);
         let area = 1.5 + 3f64.sqrt() / 2.0;

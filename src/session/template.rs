@@ -26,10 +26,10 @@ pub struct Template {
 }
 
 impl Template {
-    /// Build from an asset: topology and summary figures (O(#V + #F)).
+    /// Build from an asset: its topology and summary figures.
     pub fn new(id: String, name: String, builtin: bool, asset: Asset, seq: u64) -> Template {
         let mesh = Arc::new(asset.mesh().clone());
-        let topology = Arc::new(Topology::build(&mesh));
+        let topology = asset.topology().clone();
         let bbox = mesh.bbox();
         Template {
             id,

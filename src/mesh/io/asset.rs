@@ -21,6 +21,7 @@
 //! dropped from the solver mesh only; the glTF keeps them.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 use serde_json::Value;
@@ -253,9 +254,8 @@ enum Shading {
     Smooth,
     /// The glTF's own NORMAL and TANGENT, turned with the local rotation of
     /// the deformation ([`frames`](super::frames)); a primitive without
-    /// NORMAL gets none. The one-rings come from this topology of the
-    /// welded mesh.
-    Authored(Box<Topology>),
+    /// NORMAL gets none. The one-rings come from the asset's topology.
+    Authored,
 }
 
 impl PrimInstance {
@@ -306,6 +306,8 @@ pub struct Asset {
     mesh: TriMesh,
     degenerate: usize,
     shading: Shading,
+    /// Topology of `mesh`, built once (the sessions of a template share it).
+    topology: Arc<Topology>,
 }
 
 impl Asset {
@@ -341,12 +343,14 @@ impl Asset {
             normals,
         )];
         let degenerate = count_zero_area(&mesh);
+        let topology = Arc::new(Topology::build(&mesh));
         Asset {
             doc,
             prims,
             mesh,
             degenerate,
             shading: Shading::Smooth,
+            topology,
         }
     }
 
@@ -442,12 +446,14 @@ impl Asset {
             &gl_triangles,
         );
         let degenerate = dropped + count_zero_area(&mesh);
+        let topology = Arc::new(Topology::build(&mesh));
         Ok(Asset {
             doc,
             prims: vec![identity_instance(to_welded, gl_positions, gl_normals)],
             mesh,
             degenerate,
             shading: Shading::Smooth,
+            topology,
         })
     }
 
@@ -475,19 +481,25 @@ impl Asset {
         }
         let (mesh, dropped) = solver_mesh(welded.positions, triangles)?;
         let degenerate = dropped + count_zero_area(&mesh);
-        let shading = Shading::Authored(Box::new(Topology::build(&mesh)));
+        let topology = Arc::new(Topology::build(&mesh));
         Ok(Asset {
             doc,
             prims: instances,
             mesh,
             degenerate,
-            shading,
+            shading: Shading::Authored,
+            topology,
         })
     }
 
     /// The welded solver mesh: world space, f64, #W vertices.
     pub fn mesh(&self) -> &TriMesh {
         &self.mesh
+    }
+
+    /// The topology of [`mesh`](Self::mesh).
+    pub fn topology(&self) -> &Arc<Topology> {
+        &self.topology
     }
 
     /// Number of degenerate faces: triangles that collapsed when welded
@@ -524,11 +536,11 @@ impl Asset {
             .collect();
         let frames = match &self.shading {
             Shading::Smooth => Frames::Smooth(vertex_normals(positions, &self.mesh.triangles)),
-            Shading::Authored(topology) => Frames::Turned(frames::vertex_rotations(
+            Shading::Authored => Frames::Turned(frames::vertex_rotations(
                 &self.mesh.positions,
                 positions,
                 &moved,
-                topology,
+                &self.topology,
             )),
         };
         let attributes = self
@@ -798,22 +810,9 @@ mod tests {
         assert_eq!(s(b""), Err(ImportError::UnknownFormat));
     }
 
-    fn tetra() -> TriMesh {
-        TriMesh::new(
-            vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        )
-        .unwrap()
-    }
-
     #[test]
     fn from_mesh_exports_a_readable_glb() {
-        let asset = Asset::from_mesh(tetra());
+        let asset = Asset::from_mesh(TriMesh::unit_tetrahedron());
         assert_eq!(asset.mesh().vertex_count(), 4);
         let moved: Vec<[f64; 3]> = asset
             .mesh()
@@ -848,7 +847,7 @@ mod tests {
 
     #[test]
     fn gltf_export_embeds_the_buffer() {
-        let asset = Asset::from_mesh(tetra());
+        let asset = Asset::from_mesh(TriMesh::unit_tetrahedron());
         let text = asset.export_rest(ExportFormat::Gltf).unwrap();
         let v: Value = serde_json::from_slice(&text).unwrap();
         let uri = v["buffers"][0]["uri"].as_str().unwrap();

@@ -129,22 +129,9 @@ mod tests {
     use crate::mesh::TriMesh;
     use nalgebra::Rotation3;
 
-    fn tetra() -> TriMesh {
-        TriMesh::new(
-            vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        )
-        .unwrap()
-    }
-
     #[test]
     fn a_rigid_motion_gives_its_rotation_and_rest_gives_none() {
-        let m = tetra();
+        let m = TriMesh::unit_tetrahedron();
         let topo = Topology::build(&m);
         let rot = Rotation3::from_euler_angles(0.3, -0.5, 1.1);
         let moved: Vec<[f64; 3]> = m
