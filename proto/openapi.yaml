@@ -841,7 +841,7 @@ components:
           schema:
             $ref: "#/components/schemas/Problem"
     Conflict:
-      description: Conflicts with the current state (a template in use by a session; a name taken; a handle on an anchor).
+      description: Conflicts with the current state (a template in use by a session; a name taken; a handle on an anchor; a waiting `PUT /handles` superseded by a newer one of the same session, type ending in `superseded`, not applied).
       content:
         application/problem+json:
           schema:
@@ -892,7 +892,7 @@ components:
           schema:
             $ref: "#/components/schemas/Problem"
     ServiceUnavailable:
-      description: Starting, draining, every CPU worker busy, the factorization memory budget used up, or the request ran out of time (and changed nothing).
+      description: Starting, draining, over capacity (`busy`, at once when the expected wait for a CPU worker exceeds `cpu.max_wait` or a queue is full), the memory budget used up by busy sessions (`factor-budget`), or the request ran out of time (and changed nothing).
       headers:
         Retry-After:
           $ref: "#/components/headers/RetryAfter"

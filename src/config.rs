@@ -67,7 +67,12 @@ pub struct Sessions {
     pub max: usize,
     #[serde(deserialize_with = "duration")]
     pub ttl: Duration,
-    pub max_factor_bytes: u64,
+    /// Bytes of engine state (factorizations, operators, buffers) all
+    /// sessions may hold together.
+    pub memory_budget: u64,
+    /// Changes (other than handle moves, which supersede each other) that
+    /// may wait for one session.
+    pub max_waiting: usize,
 }
 
 /// CPU pool sizing.
@@ -76,6 +81,9 @@ pub struct Cpu {
     /// 0 means the number of cores; see [`Cpu::inflight`].
     pub max_inflight: usize,
     pub max_queue: usize,
+    /// Longest expected wait for a CPU slot a request is admitted to.
+    #[serde(deserialize_with = "duration")]
+    pub max_wait: Duration,
     pub retry_after_s: u64,
 }
 

@@ -659,13 +659,13 @@ async fn capacity_limits_answer_429_and_503() {
     // What one factorized session on `bar` accounts for.
     let app = spawn_app().await;
     session(&app).await;
-    let one = app.service.stats().factor_bytes;
+    let one = app.service.stats().engine_bytes;
     assert!(one > 0);
     app.stop().await;
 
     // A budget smaller than one factorization: 413, refused before the
     // factor is allocated, and the session is unchanged.
-    let app = spawn_with(|c| c.sessions.max_factor_bytes = 1000).await;
+    let app = spawn_with(|c| c.sessions.memory_budget = 1000).await;
     let s = app
         .session(json!({"template": "bar", "method": "laplacian"}))
         .await;
@@ -680,32 +680,34 @@ async fn capacity_limits_answer_429_and_503() {
     let p = problem(r, 413, "factorization-too-large").await;
     assert_eq!(p["field"], "/handles");
     assert_eq!(app.state(small).await, before);
-    assert_eq!(app.service.stats().factor_bytes, 0);
+    assert_eq!(app.service.stats().engine_bytes, 0);
     app.stop().await;
 
-    // Room for one factorization: the second session must wait (503).
-    let app = spawn_with(|c| c.sessions.max_factor_bytes = one as u64 * 3 / 2).await;
+    // Room for one session: the second one's first move evicts the first,
+    // which is idle; the first one's next move rebuilds it (and evicts the
+    // second). The budget holds throughout.
+    let budget = one * 3 / 2;
+    let app = spawn_with(|c| c.sessions.memory_budget = budget).await;
     let a = session(&app).await;
     let b = app
         .session(json!({"template": "bar", "method": "laplacian"}))
         .await;
     let b = b["id"].as_str().unwrap();
-    let before = app.state(b).await;
-    let r = app
-        .put_handles(
+    let (_, v) = app
+        .move_ok(
             b,
             &json!({"handles": [{"vertices": [5], "translation": [0, 0, 0.1]}]}),
         )
         .await;
-    assert!(!header(&r, "retry-after").is_empty());
-    problem(r, 503, "factor-budget").await;
-    assert_eq!(app.state(b).await, before);
-    // The first session keeps working without a new factorization.
+    assert_eq!(v["refactorized"], true);
+    assert_eq!(app.service.stats().evictions, 1);
+    assert!(app.service.stats().engine_bytes <= budget);
     let (_, v) = app
         .move_ok(&a, &json!({"handles": [{"box": {"min": [-1, 0.95, -1], "max": [1, 2, 1]}, "translation": [0.2, 0, 0]}]}))
         .await;
-    assert_eq!(v["refactorized"], false);
-    assert!(app.service.stats().factor_bytes > 0);
+    assert_eq!(v["refactorized"], true);
+    assert_eq!(app.service.stats().evictions, 2);
+    assert!(app.service.stats().engine_bytes <= budget);
     app.stop().await;
 
     // CPU pool full and no queue: 503 busy with Retry-After.
@@ -868,18 +870,19 @@ async fn a_slow_body_times_out_and_changes_nothing() {
 }
 
 /// Concurrent first solves cannot each spend the same free budget: with room
-/// for two factorizations, six sessions factorizing at once leave at most two
-/// factorized, the others answered 503, and the total within the budget.
+/// for two sessions, six sessions factorizing at once leave at most two
+/// holding engine state (the others answered 503, or served after evicting
+/// an idle one), and the total within the budget.
 #[tokio::test]
 async fn the_factor_budget_holds_under_concurrency() {
     let app = spawn_app().await;
     session(&app).await;
-    let one = app.service.stats().factor_bytes;
+    let one = app.service.stats().engine_bytes;
     app.stop().await;
 
     let budget = one * 5 / 2;
     let app = spawn_with(|c| {
-        c.sessions.max_factor_bytes = budget;
+        c.sessions.memory_budget = budget;
         c.cpu.max_inflight = 8;
     })
     .await;
@@ -893,9 +896,16 @@ async fn the_factor_budget_holds_under_concurrency() {
     let body = json!({"handles": [{"box": {"min": [-1, 0.95, -1], "max": [1, 2, 1]}, "translation": [0.1, 0, 0]}]});
     let answers = futures_statuses(&app, &ids, &body).await;
     let ok = answers.iter().filter(|&&s| s == 200).count();
-    assert!((1..=2).contains(&ok), "{answers:?}");
+    assert!(ok >= 1, "{answers:?}");
     assert!(answers.iter().all(|&s| s == 200 || s == 503), "{answers:?}");
-    assert!(app.service.stats().factor_bytes <= budget);
+    let stats = app.service.stats();
+    assert!(stats.engine_bytes <= budget);
+    assert!((1..=2).contains(&stats.live_sessions), "{stats:?}");
+    assert_eq!(
+        ok as u64,
+        stats.live_sessions as u64 + stats.evictions,
+        "{answers:?} {stats:?}"
+    );
 }
 
 async fn futures_statuses(app: &TestApp, ids: &[String], body: &Value) -> Vec<u16> {

@@ -239,7 +239,7 @@ async fn a_repeat_after_a_restart_changes_nothing() {
     assert_eq!(again["refactorized"], false);
     assert_eq!(bits(&again), bits(&acknowledged));
     assert!(!timing.contains("solve;"), "{timing}");
-    assert_eq!(app.service.stats().factor_bytes, 0, "nothing factorized");
+    assert_eq!(app.service.stats().engine_bytes, 0, "nothing factorized");
     assert_eq!(app.state(&id).await.0, 2);
     // A different set still solves, from the acknowledged positions.
     let (_, b) = app.move_ok(&id, &set_b()).await;

@@ -31,7 +31,7 @@ async fn metrics_follow_sessions_factorizations_and_requests() {
     let id = s["id"].as_str().unwrap().to_string();
     let before = metrics().await;
     assert_eq!(sample(&before, "deformd_sessions", &[]), 1.0);
-    assert_eq!(sample(&before, "deformd_factor_bytes", &[]), 0.0);
+    assert_eq!(sample(&before, "deformd_engine_bytes", &[]), 0.0);
     let f0 = sample(&before, "deformd_factorizations_total", &[]);
 
     let higher = json!({"handles": [{"box": {"min": [-1, 0.95, -1], "max": [1, 2, 1]}, "translation": [0.2, 0, 0]}]});
@@ -51,8 +51,8 @@ async fn metrics_follow_sessions_factorizations_and_requests() {
         sample(&after, "deformd_unchanged_updates_total", &[]),
         u0 + 1.0
     );
-    let bytes = sample(&after, "deformd_factor_bytes", &[]);
-    assert_eq!(bytes, app.service.stats().factor_bytes as f64);
+    let bytes = sample(&after, "deformd_engine_bytes", &[]);
+    assert_eq!(bytes, app.service.stats().engine_bytes as f64);
     assert!(bytes > 0.0);
     let route = "route=\"/v1/sessions/{id}/handles\"";
     assert_eq!(
@@ -82,6 +82,6 @@ async fn metrics_follow_sessions_factorizations_and_requests() {
     assert_eq!(r.status(), 204);
     let gone = metrics().await;
     assert_eq!(sample(&gone, "deformd_sessions", &[]), 0.0);
-    assert_eq!(sample(&gone, "deformd_factor_bytes", &[]), 0.0);
+    assert_eq!(sample(&gone, "deformd_engine_bytes", &[]), 0.0);
     app.stop().await;
 }

@@ -49,7 +49,7 @@ async fn health_readiness_and_metrics() {
         "status=\"200\"",
         "deformd_http_request_duration_seconds_bucket{",
         "deformd_factorizations_total",
-        "deformd_factor_bytes",
+        "deformd_engine_bytes",
         "deformd_sessions",
         "deformd_solve_seconds",
     ] {

@@ -134,6 +134,7 @@ impl ApiError {
             "too-many-sessions" => "Too many sessions",
             "factor-budget" => "Factorization memory budget used up",
             "busy" => "Server busy",
+            "superseded" => "Superseded by a newer move",
             "timeout" => "Request timed out",
             "starting" => "Service starting",
             "not-acceptable" => "Not acceptable",
@@ -220,6 +221,7 @@ pub fn from_service(e: Error, retry: u64) -> ApiError {
                 .field(pointer(at))
         }
         Error::Busy => ApiError::new(S::SERVICE_UNAVAILABLE, "busy", detail).retry_after(retry),
+        Error::Superseded => ApiError::new(S::CONFLICT, "superseded", detail),
         Error::Timeout => {
             ApiError::new(S::SERVICE_UNAVAILABLE, "timeout", detail).retry_after(retry)
         }

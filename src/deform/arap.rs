@@ -60,6 +60,7 @@ use faer::{MatMut, MatRef};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
+use crate::deform::footprint;
 use crate::deform::operators::cotangent_weights;
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::solver::{sparse_from_triplets, FactorLayout, SparseMatrix};
@@ -483,6 +484,24 @@ impl Arap {
 impl PreparedMethod for Arap {
     fn vertex_count(&self) -> usize {
         self.n
+    }
+
+    fn state_bytes(&self) -> usize {
+        footprint::total(&[
+            &self.rest,
+            &self.offsets,
+            &self.nbr,
+            &self.edge,
+            &self.half_sum,
+            &self.k,
+            &self.soft_half,
+            &self.rotations,
+            &self.pos,
+            &self.rhs_rows,
+            &self.partial,
+            &self.history,
+            &self.reference,
+        ])
     }
 
     fn system(&self) -> &KeyedSystem {

@@ -53,6 +53,21 @@ pub struct Followers {
 }
 
 impl Followers {
+    /// Heap bytes of the neighbour sets.
+    pub fn heap_bytes(&self) -> usize {
+        use super::footprint::Footprint;
+        self.components.heap_bytes()
+            + self
+                .parts
+                .iter()
+                .map(|p| {
+                    std::mem::size_of::<Part>()
+                        + p.vertices.heap_bytes()
+                        + p.neighbours.heap_bytes()
+                })
+                .sum::<usize>()
+    }
+
     /// Neighbour sets for the sorted free `components` of a mesh with `rest`
     /// positions and `topology`: per component, the [`NEIGHBOURS`] held
     /// vertices (those in any other component) of least distance to it at

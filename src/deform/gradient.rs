@@ -44,6 +44,7 @@ use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
 use crate::deform::elimination::{rows, zero_columns, EliminatedSystem};
+use crate::deform::footprint;
 use crate::deform::operators::{face_areas, gradient_operator};
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::rotation_field::RotationField;
@@ -311,6 +312,20 @@ impl Gradient {
 impl PreparedMethod for Gradient {
     fn vertex_count(&self) -> usize {
         self.rest.len()
+    }
+
+    fn state_bytes(&self) -> usize {
+        footprint::total(&[
+            &self.rest,
+            &self.g,
+            &self.psi,
+            &self.normals,
+            &self.k,
+            &self.targets,
+            &self.b,
+            &self.energyless,
+            &self.x,
+        ]) + self.field.heap_bytes()
     }
 
     fn system(&self) -> &KeyedSystem {

@@ -28,6 +28,7 @@ use faer::sparse::linalg::matmul::sparse_sparse_matmul;
 use faer::{Mat, Par};
 
 use crate::deform::elimination::{rows, zero_columns, EliminatedSystem};
+use crate::deform::footprint;
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
 use crate::deform::prepared::KeyedSystem;
 use crate::deform::solver::{FixedQuadratic, SparseMatrix};
@@ -162,6 +163,19 @@ impl Laplacian {
 impl PreparedMethod for Laplacian {
     fn vertex_count(&self) -> usize {
         self.rest.len()
+    }
+
+    fn state_bytes(&self) -> usize {
+        footprint::total(&[
+            &self.rest,
+            &self.l,
+            &self.q,
+            &self.delta,
+            &self.b,
+            &self.energyless,
+            &self.x,
+            &self.resid,
+        ])
     }
 
     fn system(&self) -> &KeyedSystem {

@@ -41,6 +41,7 @@ use faer::{Mat, Par};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
+use crate::deform::footprint;
 use crate::deform::operators::{cotangent_laplacian, uniform_laplacian};
 use crate::deform::prepared::{KeyedSystem, DEPTH_GAUGE};
 use crate::deform::solver::SparseMatrix;
@@ -297,6 +298,21 @@ impl Lse {
 impl PreparedMethod for Lse {
     fn vertex_count(&self) -> usize {
         self.n
+    }
+
+    fn state_bytes(&self) -> usize {
+        let op = self
+            .op
+            .as_ref()
+            .map_or(0, |o| footprint::total(&[&o.mt, &o.q]));
+        op + footprint::total(&[
+            &self.known3,
+            &self.soft3,
+            &self.b,
+            &self.known_vals,
+            &self.soft_vals,
+            &self.sol,
+        ])
     }
 
     fn system(&self) -> &KeyedSystem {

@@ -38,6 +38,7 @@ pub mod arap;
 pub mod constraints;
 mod elimination;
 pub mod follow;
+pub mod footprint;
 pub mod gradient;
 pub mod laplacian;
 pub mod lse;
@@ -205,6 +206,11 @@ pub trait PreparedMethod: Send {
         self.factorize(layout)?;
         Ok(true)
     }
+
+    /// Heap bytes of everything else the method holds: its operators on the
+    /// rest mesh, positions and work buffers, and any auxiliary
+    /// factorization (the gradient method's rotation field).
+    fn state_bytes(&self) -> usize;
 
     /// Bytes held by the factorization and the prepared system.
     fn factor_bytes(&self) -> usize {
@@ -445,6 +451,21 @@ impl Deformer {
     /// Bytes held by the prepared system.
     pub fn factor_bytes(&self) -> usize {
         self.method.factor_bytes()
+    }
+
+    /// Bytes of the session's engine state beyond the factorization: the
+    /// method's operators and buffers, the current positions and the
+    /// free-part neighbour sets.
+    pub fn state_bytes(&self) -> usize {
+        self.method.state_bytes()
+            + footprint::Footprint::heap_bytes(&self.current)
+            + self.followers.as_ref().map_or(0, Followers::heap_bytes)
+    }
+
+    /// Everything the deformer holds: [`factor_bytes`](Self::factor_bytes)
+    /// plus [`state_bytes`](Self::state_bytes).
+    pub fn bytes(&self) -> usize {
+        self.factor_bytes() + self.state_bytes()
     }
 
     /// Stored values of the factor, 0 before the first factorization.

@@ -259,6 +259,22 @@ impl std::fmt::Debug for RotationField {
 }
 
 impl RotationField {
+    /// Heap bytes of the field: its Laplacian, piece labels, factorization
+    /// and cached weights.
+    pub fn heap_bytes(&self) -> usize {
+        use super::footprint::Footprint;
+        let cache = self.cache.as_ref().map_or(0, |(sets, w)| {
+            sets.iter().map(Footprint::heap_bytes).sum::<usize>()
+                + w.vertex.heap_bytes()
+                + w.face.heap_bytes()
+        });
+        self.triangles.heap_bytes()
+            + self.k.heap_bytes()
+            + self.pieces.of.heap_bytes()
+            + self.factor.as_ref().map_or(0, FixedQuadratic::bytes)
+            + cache
+    }
+
     /// Precompute the cotangent Laplacian of the rest mesh (no factorization yet).
     pub fn new(mesh: &TriMesh) -> Self {
         let g = gradient_operator(mesh);

@@ -1,7 +1,14 @@
 //! The critical section every change of a session runs (`PUT /handles`,
-//! `POST /align`, `POST /strokes`): the session's FIFO mutex and the
-//! `If-Match` check, a CPU slot, the change's blocking job, and the commit —
-//! the new record and positions are stored before the answer is published.
+//! `POST /align`, `POST /strokes`): admission, the session's FIFO mutex and
+//! the `If-Match` check, a CPU slot, the change's blocking job, and the
+//! commit — the new record and positions are stored before the answer is
+//! published.
+//!
+//! Admission sheds load before anything waits ([`super::queue`]): a change
+//! whose expected wait is too long, or that finds its session's queue full,
+//! is refused at once; a handle move waiting for its session is superseded
+//! by the next move of the same session (answered `superseded`, not
+//! applied), so at most one move waits per session and the latest wins.
 //! A job may also find nothing to change (a repeat of the current handle
 //! set): then nothing is stored and the answer is the acknowledged state.
 //! The section runs in its own task, so a request dropped midway (client
@@ -13,8 +20,9 @@ use std::time::Instant;
 
 use tokio::sync::OwnedMutexGuard;
 
-use super::budget::FactorBudget;
+use super::budget::MemoryBudget;
 use super::encode::{Encoding, SketchFigures};
+use super::queue::{Admission, ChangeKind};
 use super::record::SessionRecord;
 use super::service::Service;
 use super::slot::{Guarded, Live, Slot, Snapshot};
@@ -50,7 +58,7 @@ pub(super) struct Job<'a> {
     pub template: &'a Template,
     /// The acknowledged state the change starts from.
     pub snap: &'a Snapshot,
-    pub budget: FactorBudget<'a>,
+    pub budget: MemoryBudget<'a>,
     pub enc: Encoding,
 }
 
@@ -66,18 +74,21 @@ fn elapsed_ms(t: Instant) -> f64 {
 
 impl Service {
     /// Run `compute` as a change of session `id` (see the module documentation).
+    #[allow(clippy::too_many_arguments)]
     pub(super) async fn change(
         self: &Arc<Self>,
         id: &str,
+        kind: ChangeKind,
         if_match: Option<Vec<u64>>,
         enc: Encoding,
         deadline: Instant,
         compute: Compute,
     ) -> Result<Answer, Error> {
         let slot = self.slot(id)?;
+        let admission = Admission::enter(self, &slot, kind)?;
         let svc = self.clone();
         tokio::spawn(async move {
-            svc.change_locked(slot, if_match, enc, deadline, compute)
+            svc.change_locked(slot, admission, if_match, enc, deadline, compute)
                 .await
         })
         .await
@@ -87,27 +98,32 @@ impl Service {
     async fn change_locked(
         self: Arc<Self>,
         slot: Arc<Slot>,
+        admission: Admission,
         if_match: Option<Vec<u64>>,
         enc: Encoding,
         deadline: Instant,
         compute: Compute,
     ) -> Result<Answer, Error> {
         let t0 = Instant::now();
-        let (mut guard, snap) = lock_for_change(&slot, if_match.as_deref(), deadline).await?;
+        let (mut guard, snap) = admission
+            .wait(lock_for_change(&slot, if_match.as_deref(), deadline))
+            .await?;
         let permit = self.cpu.acquire(deadline).await?;
         let wait_ms = elapsed_ms(t0);
         let live = guard.live.take();
         let (svc, job_slot, job_snap) = (self.clone(), slot.clone(), snap.clone());
         let job = tokio::task::spawn_blocking(move || {
             let _permit = permit;
+            let evict = || svc.evict_idle(&job_slot.id);
             let job = Job {
                 template: &job_slot.template,
                 snap: &job_snap,
-                budget: FactorBudget {
-                    total: svc.config.sessions.max_factor_bytes,
-                    used: &svc.factor_total,
-                    mine: &job_slot.factor_bytes,
+                budget: MemoryBudget {
+                    total: svc.config.sessions.memory_budget,
+                    used: &svc.engine_total,
+                    mine: &job_slot.engine_bytes,
                     gate: &svc.factor_gate,
+                    evict: &evict,
                 },
                 enc,
             };
@@ -121,7 +137,7 @@ impl Service {
                 return Err(Error::Internal(format!("the solver task failed: {e}")));
             }
         };
-        let bytes = live.as_ref().map_or(0, Live::factor_bytes);
+        let bytes = live.as_ref().map_or(0, Live::bytes);
         let change = match result {
             Ok(Step::Commit(c)) => *c,
             Ok(Step::Unchanged { body, encode_s }) => {
@@ -137,6 +153,11 @@ impl Service {
                     timings_ms: vec![("wait", wait_ms), ("encode", encode_s * 1e3)],
                     sketch: None,
                 });
+            }
+            Err(e @ (Error::FactorBudget | Error::FactorTooLarge { .. })) => {
+                // Refused for memory: hold none (it is rebuilt on the next try).
+                self.account(&slot, 0);
+                return Err(e);
             }
             Err(e) => {
                 guard.live = live;

@@ -134,6 +134,8 @@ pub enum Error {
     },
     #[error("every CPU worker is busy and the queue is full; retry later")]
     Busy,
+    #[error("a newer handle move of this session arrived while this one waited; this one was not applied")]
+    Superseded,
     #[error("the request ran out of time and changed nothing")]
     Timeout,
     #[error("the service is starting")]

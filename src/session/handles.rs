@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use super::change::{Change, Job, Step};
 use super::encode::Encoding;
+use super::queue::ChangeKind;
 use super::record::{now_rfc3339, LastSolve, SessionRecord};
 use super::repeat;
 use super::service::Service;
@@ -53,7 +54,8 @@ impl Service {
             });
             (live, change)
         });
-        self.change(id, if_match, enc, deadline, compute).await
+        self.change(id, ChangeKind::Move, if_match, enc, deadline, compute)
+            .await
     }
 }
 

@@ -44,6 +44,7 @@ pub mod encode;
 pub mod error;
 pub mod handles;
 pub mod load;
+pub mod queue;
 pub mod record;
 mod repeat;
 pub mod service;

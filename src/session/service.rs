@@ -3,7 +3,7 @@
 //! [`super::sessions`], [`super::uploads`], [`super::load`].
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, RwLock};
 
 use super::budget;
@@ -18,10 +18,15 @@ use crate::config::Config;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Stats {
     pub sessions: usize,
-    /// Sessions holding a factorization.
+    /// Sessions holding engine state (built on their first update, dropped
+    /// by eviction).
     pub live_sessions: usize,
     pub templates: usize,
-    pub factor_bytes: u64,
+    /// Bytes of all sessions' engine state (factorizations, operators,
+    /// buffers), as the memory budget counts them.
+    pub engine_bytes: u64,
+    /// Sessions whose engine state was evicted to make room, since start.
+    pub evictions: u64,
 }
 
 /// The service core: templates, sessions, store, CPU pool.
@@ -31,10 +36,14 @@ pub struct Service {
     pub(super) sessions: RwLock<HashMap<String, Arc<Slot>>>,
     pub(super) store: Store,
     pub(super) cpu: CpuPool,
-    /// Sum of every session's accounted factor bytes.
-    pub(super) factor_total: AtomicU64,
+    /// Sum of every session's accounted engine bytes.
+    pub(super) engine_total: AtomicU64,
     /// Serialises new factorizations against the budget (see [`budget::FactorBudget`]).
     pub(super) factor_gate: std::sync::Mutex<()>,
+    /// Evictions since start ([`Service::evict_idle`]).
+    evictions: AtomicU64,
+    /// Changes waiting for a session's mutex ([`super::queue`]).
+    pub(super) changes_waiting: AtomicUsize,
     pub(super) loaded: AtomicBool,
     draining: AtomicBool,
     /// Upload order of the next template.
@@ -47,15 +56,21 @@ impl Service {
     /// not ready.
     pub fn open(config: Arc<Config>) -> Result<Arc<Service>, Error> {
         let store = Store::open(&config.data_dir)?;
-        let cpu = CpuPool::new(config.cpu.inflight(), config.cpu.max_queue);
+        let cpu = CpuPool::new(
+            config.cpu.inflight(),
+            config.cpu.max_queue,
+            config.cpu.max_wait,
+        );
         Ok(Arc::new(Service {
             config,
             templates: Registry::default(),
             sessions: RwLock::new(HashMap::new()),
             store,
             cpu,
-            factor_total: AtomicU64::new(0),
+            engine_total: AtomicU64::new(0),
             factor_gate: std::sync::Mutex::new(()),
+            evictions: AtomicU64::new(0),
+            changes_waiting: AtomicUsize::new(0),
             loaded: AtomicBool::new(false),
             draining: AtomicBool::new(false),
             next_seq: AtomicU64::new(1),
@@ -96,10 +111,11 @@ impl Service {
             sessions: sessions.len(),
             live_sessions: sessions
                 .values()
-                .filter(|s| s.factor_bytes.load(Ordering::Relaxed) > 0)
+                .filter(|s| s.engine_bytes.load(Ordering::Relaxed) > 0)
                 .count(),
             templates: self.templates.len(),
-            factor_bytes: self.factor_total.load(Ordering::SeqCst),
+            engine_bytes: self.engine_total.load(Ordering::SeqCst),
+            evictions: self.evictions.load(Ordering::SeqCst),
         }
     }
 
@@ -111,15 +127,46 @@ impl Service {
         metrics::gauge!("deformd_sessions").set(s.sessions as f64);
         metrics::gauge!("deformd_sessions_live").set(s.live_sessions as f64);
         metrics::gauge!("deformd_templates").set(s.templates as f64);
-        metrics::gauge!("deformd_factor_bytes").set(s.factor_bytes as f64);
+        metrics::gauge!("deformd_engine_bytes").set(s.engine_bytes as f64);
+        metrics::gauge!("deformd_memory_budget_bytes")
+            .set(self.config.sessions.memory_budget as f64);
         let c = self.cpu.stats();
         metrics::gauge!("deformd_cpu_in_use").set(c.in_use as f64);
         metrics::gauge!("deformd_cpu_waiting").set(c.waiting as f64);
     }
 
-    /// Set a slot's accounted factor bytes, keeping the total in step.
+    /// Set a slot's accounted engine bytes, keeping the total in step.
     pub(super) fn account(&self, slot: &Slot, bytes: usize) {
-        budget::account(&self.factor_total, &slot.factor_bytes, bytes);
+        budget::account(&self.engine_total, &slot.engine_bytes, bytes);
+    }
+
+    /// Drop the engine state of the least recently used idle session other
+    /// than `except` (idle: nothing holds or waits for its mutex); its
+    /// record and acknowledged positions stay, and its next change rebuilds
+    /// the state from them. Returns whether a session was evicted.
+    pub(super) fn evict_idle(&self, except: &str) -> bool {
+        let mut holding: Vec<Arc<Slot>> = self
+            .sessions
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .values()
+            .filter(|s| s.id != except && s.engine_bytes.load(Ordering::SeqCst) > 0)
+            .cloned()
+            .collect();
+        holding.sort_by_key(|s| s.last_access_ms());
+        for slot in holding {
+            let Ok(mut guarded) = slot.guarded.try_lock() else {
+                continue;
+            };
+            if guarded.live.take().is_some() {
+                self.account(&slot, 0);
+                self.evictions.fetch_add(1, Ordering::SeqCst);
+                metrics::counter!("deformd_evictions_total").increment(1);
+                tracing::debug!(session = %slot.id, "evicted its engine state");
+                return true;
+            }
+        }
+        false
     }
 
     pub(super) fn check_loaded(&self) -> Result<(), Error> {

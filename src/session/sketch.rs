@@ -23,6 +23,7 @@ use super::encode::{
     encode_session, AlignmentFigures, Encoding, FitFigures, SketchFigures, SolveFigures,
 };
 use super::error::{CorrespondencePart, Location};
+use super::queue::ChangeKind;
 use super::record::{now_rfc3339, LastSolve, SessionRecord, SketchRecord};
 use super::service::Service;
 use super::sketch_spec::{Fit, SketchSpec};
@@ -66,7 +67,8 @@ impl Service {
             .run(live);
             (live, change.map(|c| Step::Commit(Box::new(c))))
         });
-        self.change(id, if_match, enc, deadline, compute).await
+        self.change(id, ChangeKind::Other, if_match, enc, deadline, compute)
+            .await
     }
 }
 
@@ -233,9 +235,9 @@ impl SketchUpdate<'_> {
                     )
                 };
                 let held = if method == state.record.method {
-                    live.fit.as_ref().map_or(0, Deformer::factor_bytes)
+                    live.fit.as_ref().map_or(0, Deformer::bytes)
                 } else {
-                    live.deformer.factor_bytes()
+                    live.deformer.bytes()
                 };
                 let deformer =
                     live.deformer_for(method, self.job.template, &state.rest, &state.positions);

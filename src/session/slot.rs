@@ -9,6 +9,7 @@ use std::sync::{Arc, RwLock};
 use crate::deform::{Deformer, Method, Params};
 use crate::mesh::TriMesh;
 
+use super::queue::SessionQueue;
 use super::record::SessionRecord;
 use super::template::Template;
 
@@ -102,9 +103,9 @@ impl Live {
         d
     }
 
-    /// Bytes held by the factorizations.
-    pub fn factor_bytes(&self) -> usize {
-        self.deformer.factor_bytes() + self.fit.as_ref().map_or(0, Deformer::factor_bytes)
+    /// Bytes held by the deformers: factorizations and engine state.
+    pub fn bytes(&self) -> usize {
+        self.deformer.bytes() + self.fit.as_ref().map_or(0, Deformer::bytes)
     }
 
     /// Continue every deformer from `positions` (#V by 3).
@@ -133,8 +134,11 @@ pub struct Slot {
     snapshot: RwLock<Arc<Snapshot>>,
     /// Milliseconds since the Unix epoch of the last request.
     last_access_ms: AtomicU64,
-    /// Bytes of the live factorization, as accounted in the global total.
-    pub factor_bytes: AtomicUsize,
+    /// Bytes of the engine state ([`Live::bytes`]), as accounted in the
+    /// service's memory total.
+    pub engine_bytes: AtomicUsize,
+    /// Changes waiting for the session ([`super::queue`]).
+    pub queue: SessionQueue,
 }
 
 impl Slot {
@@ -145,7 +149,8 @@ impl Slot {
             guarded: Arc::new(tokio::sync::Mutex::new(Guarded::default())),
             snapshot: RwLock::new(Arc::new(snapshot)),
             last_access_ms: AtomicU64::new(last_access_ms),
-            factor_bytes: AtomicUsize::new(0),
+            engine_bytes: AtomicUsize::new(0),
+            queue: SessionQueue::default(),
         }
     }
 

@@ -7,7 +7,7 @@
 use crate::deform::{DeformError, Deformer, Layout, Method, Outcome, SolverError};
 use crate::mesh::trimesh::storable;
 
-use super::budget::FactorBudget;
+use super::budget::MemoryBudget;
 use super::change::Job;
 use super::encode::{encode_session, SolveFigures};
 use super::error::Location;
@@ -92,7 +92,7 @@ impl HandleUpdate<'_> {
                 e => deform_error(e, method),
             })
         })?;
-        let held = live.fit.as_ref().map_or(0, Deformer::factor_bytes);
+        let held = live.fit.as_ref().map_or(0, Deformer::bytes);
         let outcome =
             solve_within_budget(&mut live.deformer, held, &layout, &self.job.budget, method)
                 .map_err(Failure::Keep)?;
@@ -151,13 +151,16 @@ pub(super) fn check_positions(positions: &[[f64; 3]], count: usize) -> Result<()
 
 /// Prepare and solve `layout`; a new factorization happens under the
 /// budget's gate, sized to what the other sessions leave, and is accounted
-/// before the gate opens.
+/// before the gate opens. When it does not fit, idle sessions are evicted,
+/// least recently used first, and it is tried once more; only when that
+/// cannot make room is it refused ([`Error::FactorBudget`], or
+/// [`Error::FactorTooLarge`] beyond the whole budget).
 /// `held` is what the session's other deformers hold, accounted with this one.
 pub(super) fn solve_within_budget(
     deformer: &mut Deformer,
     held: usize,
     layout: &Layout,
-    budget: &FactorBudget,
+    budget: &MemoryBudget,
     method: Method,
 ) -> Result<Outcome, Error> {
     if !deformer.needs_factorization(layout) {
@@ -166,28 +169,34 @@ pub(super) fn solve_within_budget(
             .map_err(|e| deform_error(e, method));
     }
     let _gate = budget.gate.lock().unwrap_or_else(|p| p.into_inner());
-    let available = budget.available();
-    if available == 0 {
-        return Err(Error::FactorBudget);
-    }
-    // Checked after the symbolic analysis, before the factor is allocated.
-    deformer.set_factor_limit(usize::try_from(available).unwrap_or(usize::MAX));
-    let outcome = deformer.deform_layout(layout);
-    budget.account(held + deformer.factor_bytes());
-    match outcome {
-        Ok(o) => Ok(o),
-        Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
-            Err(if needed as u64 <= budget.total {
-                Error::FactorBudget
-            } else {
-                Error::FactorTooLarge {
-                    needed: needed as u64,
-                    limit: budget.total,
-                    at: Location::Handles,
+    // The session's own engine state stays; its old factor is replaced.
+    let own = (held + deformer.state_bytes()) as u64;
+    let mut evicted = false;
+    loop {
+        let room = budget.available().saturating_sub(own);
+        // Checked after the symbolic analysis, before the factor is allocated.
+        deformer.set_factor_limit(usize::try_from(room).unwrap_or(usize::MAX));
+        let outcome = deformer.deform_layout(layout);
+        budget.account(held + deformer.bytes());
+        return match outcome {
+            Ok(o) => Ok(o),
+            Err(DeformError::Solver(SolverError::TooLarge { needed, .. })) => {
+                let needed = needed as u64;
+                if needed + own > budget.total {
+                    Err(Error::FactorTooLarge {
+                        needed,
+                        limit: budget.total,
+                        at: Location::Handles,
+                    })
+                } else if !evicted && budget.make_room(needed + own) {
+                    evicted = true;
+                    continue;
+                } else {
+                    Err(Error::FactorBudget)
                 }
-            })
-        }
-        Err(e) => Err(deform_error(e, method)),
+            }
+            Err(e) => Err(deform_error(e, method)),
+        };
     }
 }
 
