@@ -31,8 +31,11 @@ pub struct Config {
     pub data_dir: PathBuf,
     pub log: String,
     pub log_format: LogFormat,
+    /// Plain tokens and `sha256:<hex>` digests (see [`crate::auth`]).
     #[serde(deserialize_with = "tokens")]
     pub auth_tokens: Vec<String>,
+    /// `/metrics` needs a bearer token too.
+    pub metrics_auth: bool,
     /// gzip answers for clients that send `Accept-Encoding: gzip`.
     pub compression: bool,
     pub limits: Limits,
@@ -170,6 +173,10 @@ impl Config {
         if self.log.trim().is_empty() {
             return bad("log must not be empty");
         }
+        crate::auth::Keyring::parse(&self.auth_tokens).map_err(ConfigError::Invalid)?;
+        if self.metrics_auth && self.auth_tokens.is_empty() {
+            return bad("metrics_auth needs auth_tokens: no token could open /metrics");
+        }
         Ok(())
     }
 }
@@ -221,6 +228,7 @@ mod tests {
         assert_eq!(c.data_dir, PathBuf::from("./data"));
         assert_eq!(c.log_format, LogFormat::Text);
         assert!(c.auth_tokens.is_empty());
+        assert!(!c.metrics_auth);
         assert_eq!(c.sessions.ttl, Duration::from_secs(1800));
         assert!(c.cpu.inflight() >= 1);
         assert!(!c.debug.routes);
@@ -261,5 +269,64 @@ mod tests {
             assert!(!e.to_string().contains('\n'), "{e}");
         }
         assert!(Config::from_sources(Some("bind = ["), HashMap::new()).is_err());
+    }
+
+    /// `printf %s abc | sha256sum`.
+    const ABC: &str = "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad";
+
+    #[test]
+    fn tokens_may_be_sha256_digests() {
+        let hashed = format!("sha256:{ABC}");
+        let c = Config::from_sources(
+            None,
+            env(&[("DEFORMD_AUTH_TOKENS", &format!("plain, {hashed}"))]),
+        )
+        .unwrap();
+        assert_eq!(c.auth_tokens, vec!["plain".to_string(), hashed.clone()]);
+        let file = format!(
+            "auth_tokens = [\"plain\", \"sha256:{}\"]\n",
+            ABC.to_uppercase()
+        );
+        let c = Config::from_sources(Some(&file), HashMap::new()).unwrap();
+        let keys = crate::auth::Keyring::parse(&c.auth_tokens).unwrap();
+        assert!(keys.identify("abc").is_some());
+        assert!(keys.identify("plain").is_some());
+        assert!(keys.identify("other").is_none());
+    }
+
+    #[test]
+    fn malformed_sha256_entries_are_refused_at_load() {
+        for bad in [
+            "sha256:".to_string(),
+            "sha256:abc".to_string(),
+            format!("sha256:{ABC}00"),
+            format!("sha256:{}x", &ABC[..63]),
+        ] {
+            let e = Config::from_sources(
+                None,
+                env(&[("DEFORMD_AUTH_TOKENS", &format!("fine,{bad}"))]),
+            )
+            .unwrap_err();
+            let msg = e.to_string();
+            assert!(matches!(e, ConfigError::Invalid(_)), "{msg}");
+            assert!(msg.contains("auth_tokens entry 2"), "{msg}");
+            assert!(msg.contains("sha256:"), "{msg}");
+            assert!(!msg.contains('\n'), "{msg}");
+        }
+    }
+
+    #[test]
+    fn metrics_auth_needs_tokens() {
+        let e = Config::from_sources(None, env(&[("DEFORMD_METRICS_AUTH", "true")])).unwrap_err();
+        assert!(e.to_string().contains("metrics_auth"), "{e}");
+        let c = Config::from_sources(
+            None,
+            env(&[
+                ("DEFORMD_METRICS_AUTH", "true"),
+                ("DEFORMD_AUTH_TOKENS", "t"),
+            ]),
+        )
+        .unwrap();
+        assert!(c.metrics_auth);
     }
 }

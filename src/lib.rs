@@ -18,10 +18,12 @@
 //!   the session store with expiry and memory accounting.
 //! - [`api`]: the axum router, request/response types, problem+json errors and
 //!   content negotiation; `app` builds the router for the binary and the tests.
+//! - [`auth`]: bearer tokens as SHA-256 digests; the tenant a token stands for.
 //! - [`config`]: typed configuration: embedded defaults, a TOML file, `DEFORMD_*`
 //!   environment overrides.
 
 pub mod api;
+pub mod auth;
 pub mod config;
 pub mod deform;
 pub mod media;

@@ -7,6 +7,7 @@
 //! - [`extract`]: extractors that never leak axum's plain-text rejections;
 //! - [`negotiate`]: `Accept` / `?format=` → GLB, glTF or JSON;
 //! - [`etag`]: entity tags and the `If-Match` / `If-None-Match` lists;
+//! - [`auth`]: the bearer-token check and the request's tenant;
 //! - [`error`]: [`ApiError`], the RFC 9457 problem shape, and the JSON
 //!   pointers of the service's typed error locations.
 //!
@@ -16,12 +17,16 @@
 //! route and status, a guard turning any non-problem error answer (405, a
 //! layer's bare status) into problem+json, panic catching (500), the request
 //! timeout (503 problem), and the body limit (`DefaultBodyLimit`, 413 problem).
-//! `/v1` routes also check the bearer token when `auth_tokens` is set.
+//! `/v1` routes also check the bearer token when `auth_tokens` is set
+//! ([`auth`]: the token's tenant goes to every service call, which finds
+//! only that tenant's templates and sessions), and so does `/metrics` with
+//! `metrics_auth`.
 //!
 //! Headers: mesh answers carry `ETag: "<revision>"`, `Deformd-Revision`,
 //! `Server-Timing` (`wait`, `factorize` only when it ran, `solve`, `encode`,
 //! `persist`) and `Vary: Accept`; `GET /mesh` honours `If-None-Match` (304).
 
+pub mod auth;
 pub mod error;
 pub mod etag;
 pub mod extract;
@@ -33,7 +38,7 @@ use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use axum::body::Body;
-use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request};
 use axum::http::{header, StatusCode};
 use axum::middleware::{from_fn, from_fn_with_state, Next};
 use axum::response::{IntoResponse, Response};
@@ -49,6 +54,7 @@ use tracing::Span;
 
 pub use error::ApiError;
 
+use crate::auth::Keyring;
 use crate::session::Service;
 
 /// Grace added to `limits.request_timeout` for the outer timeout: the service
@@ -61,13 +67,19 @@ const TIMEOUT_GRACE: Duration = Duration::from_millis(500);
 pub struct AppState {
     pub service: Arc<Service>,
     pub metrics: PrometheusHandle,
+    /// The configured `auth_tokens`, as digests.
+    pub keys: Arc<Keyring>,
 }
 
 impl AppState {
     pub fn new(service: Arc<Service>) -> AppState {
+        // Config::load refused malformed entries already; one that bypassed
+        // it matches no token, and authentication stays on.
+        let keys = Arc::new(Keyring::lenient(&service.config().auth_tokens));
         AppState {
             service,
             metrics: metrics_handle(),
+            keys,
         }
     }
 }
@@ -115,11 +127,15 @@ pub fn app(state: AppState) -> Router {
         .route("/v1/sessions/{id}/handles", put(routes::put_handles))
         .route("/v1/sessions/{id}/align", post(routes::align))
         .route("/v1/sessions/{id}/strokes", post(routes::strokes))
-        .route_layer(from_fn_with_state(state.clone(), auth));
+        .route_layer(from_fn_with_state(state.clone(), auth::auth));
+    let mut metrics = Router::new().route("/metrics", get(routes::metrics));
+    if cfg.metrics_auth {
+        metrics = metrics.route_layer(from_fn_with_state(state.clone(), auth::auth));
+    }
     let mut r = Router::new()
         .route("/health", get(routes::health))
         .route("/ready", get(routes::ready))
-        .route("/metrics", get(routes::metrics))
+        .merge(metrics)
         .merge(v1);
     if cfg.debug.routes {
         r = r
@@ -265,36 +281,4 @@ async fn with_timeout(limit: Duration, mut req: Request, next: Next) -> Response
         .retry_after(1)
         .into_response(),
     }
-}
-
-/// Bearer-token check for `/v1` routes when `auth_tokens` is not empty.
-async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
-    let tokens = &st.service.config().auth_tokens;
-    if tokens.is_empty() {
-        return next.run(req).await;
-    }
-    let given = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| {
-            let (scheme, token) = v.trim().split_once(' ')?;
-            scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
-        });
-    let ok = given.is_some_and(|g| tokens.iter().any(|t| same(t.as_bytes(), g.as_bytes())));
-    if ok {
-        return next.run(req).await;
-    }
-    let mut e = ApiError::new(
-        StatusCode::UNAUTHORIZED,
-        "unauthorized",
-        "this server needs Authorization: Bearer <token>",
-    );
-    e.challenge = true;
-    e.into_response()
-}
-
-/// Constant-time comparison (for equal lengths).
-fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }

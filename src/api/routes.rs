@@ -17,7 +17,9 @@ use super::negotiate::negotiate;
 use super::parse;
 use super::AppState;
 use crate::session::sketch::SketchKind;
-use crate::session::{Answer, Error, Service, SketchFigures, Snapshot, TargetKind, Template};
+use crate::session::{
+    Answer, Error, Service, SketchFigures, Snapshot, TargetKind, Template, Tenant,
+};
 
 /// Revision header on session answers (same number as the ETag).
 pub const REVISION_HEADER: HeaderName = HeaderName::from_static("deformd-revision");
@@ -236,13 +238,13 @@ pub async fn metrics(State(st): State<AppState>) -> Response {
 
 // ---- templates ----
 
-pub async fn list_templates(State(st): State<AppState>) -> ApiResult {
+pub async fn list_templates(State(st): State<AppState>, tenant: Tenant) -> ApiResult {
     if !st.service.is_loaded() {
         return Err(st.err(Error::Starting));
     }
     let list: Vec<TemplateSummary> = st
         .service
-        .templates()
+        .templates(&tenant)
         .iter()
         .map(|t| t.as_ref().into())
         .collect();
@@ -251,6 +253,7 @@ pub async fn list_templates(State(st): State<AppState>) -> ApiResult {
 
 pub async fn upload_template(
     State(st): State<AppState>,
+    tenant: Tenant,
     Deadline(deadline): Deadline,
     QueryMap(q): QueryMap,
     body: RawBody,
@@ -263,6 +266,7 @@ pub async fn upload_template(
     let t = st
         .svc()
         .upload_template(
+            &tenant,
             q.get("name").cloned(),
             body.content_type,
             body.bytes,
@@ -279,6 +283,7 @@ pub async fn upload_template(
 
 pub async fn get_template(
     State(st): State<AppState>,
+    tenant: Tenant,
     Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
@@ -287,22 +292,33 @@ pub async fn get_template(
     let enc = negotiate(&h, &q)?;
     let a = st
         .svc()
-        .template_mesh(&id, enc, deadline)
+        .template_mesh(&id, &tenant, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, false))
 }
 
-pub async fn delete_template(State(st): State<AppState>, Id(id): Id) -> ApiResult {
-    st.svc().delete_template(&id).await.map_err(|e| st.err(e))?;
+pub async fn delete_template(State(st): State<AppState>, tenant: Tenant, Id(id): Id) -> ApiResult {
+    st.svc()
+        .delete_template(&id, &tenant)
+        .await
+        .map_err(|e| st.err(e))?;
     Ok(StatusCode::NO_CONTENT.into_response())
 }
 
 // ---- sessions ----
 
-pub async fn create_session(State(st): State<AppState>, JsonBody(v): JsonBody) -> ApiResult {
+pub async fn create_session(
+    State(st): State<AppState>,
+    tenant: Tenant,
+    JsonBody(v): JsonBody,
+) -> ApiResult {
     let spec = parse::session_create(&v, &st.service.config().limits)?;
-    let (slot, snap) = st.svc().create_session(spec).await.map_err(|e| st.err(e))?;
+    let (slot, snap) = st
+        .svc()
+        .create_session(spec, &tenant)
+        .await
+        .map_err(|e| st.err(e))?;
     let mut res = session_summary(&slot.template, &snap);
     *res.status_mut() = StatusCode::CREATED;
     if let Ok(v) = HeaderValue::from_str(&format!("/v1/sessions/{}", snap.record.id)) {
@@ -311,31 +327,35 @@ pub async fn create_session(State(st): State<AppState>, JsonBody(v): JsonBody) -
     Ok(res)
 }
 
-pub async fn get_session(State(st): State<AppState>, Id(id): Id) -> ApiResult {
-    let (slot, snap) = st.service.session(&id).map_err(|e| st.err(e))?;
+pub async fn get_session(State(st): State<AppState>, tenant: Tenant, Id(id): Id) -> ApiResult {
+    let (slot, snap) = st.service.session(&id, &tenant).map_err(|e| st.err(e))?;
     Ok(session_summary(&slot.template, &snap))
 }
 
-pub async fn delete_session(State(st): State<AppState>, Id(id): Id) -> ApiResult {
-    st.svc().delete_session(&id).await.map_err(|e| st.err(e))?;
+pub async fn delete_session(State(st): State<AppState>, tenant: Tenant, Id(id): Id) -> ApiResult {
+    st.svc()
+        .delete_session(&id, &tenant)
+        .await
+        .map_err(|e| st.err(e))?;
     Ok(StatusCode::NO_CONTENT.into_response())
 }
 
 pub async fn get_mesh(
     State(st): State<AppState>,
+    tenant: Tenant,
     Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
     h: HeaderMap,
 ) -> ApiResult {
     let enc = negotiate(&h, &q)?;
-    let (_, snap) = st.service.session(&id).map_err(|e| st.err(e))?;
+    let (_, snap) = st.service.session(&id, &tenant).map_err(|e| st.err(e))?;
     if not_modified(&h, snap.record.revision) {
         return Ok(not_modified_response(snap.record.revision));
     }
     let a = st
         .svc()
-        .session_mesh(&id, enc, deadline)
+        .session_mesh(&id, &tenant, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, true))
@@ -343,6 +363,7 @@ pub async fn get_mesh(
 
 pub async fn put_handles(
     State(st): State<AppState>,
+    tenant: Tenant,
     Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
@@ -354,7 +375,7 @@ pub async fn put_handles(
     let spec = parse::handles_update(&v)?;
     let a = st
         .svc()
-        .set_handles(&id, spec, expected, enc, deadline)
+        .set_handles(&id, &tenant, spec, expected, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, true))
@@ -363,29 +384,33 @@ pub async fn put_handles(
 /// `POST /align`: similarity alignment of the session to the sketch.
 pub async fn align(
     st: State<AppState>,
+    tenant: Tenant,
     deadline: Deadline,
     id: Id,
     q: QueryMap,
     h: HeaderMap,
     body: JsonBody,
 ) -> ApiResult {
-    sketch(st, deadline, id, q, h, body, SketchKind::Align).await
+    sketch(st, tenant, deadline, id, q, h, body, SketchKind::Align).await
 }
 
 /// `POST /strokes`: alignment (unless `align: false`) and fit to the strokes.
 pub async fn strokes(
     st: State<AppState>,
+    tenant: Tenant,
     deadline: Deadline,
     id: Id,
     q: QueryMap,
     h: HeaderMap,
     body: JsonBody,
 ) -> ApiResult {
-    sketch(st, deadline, id, q, h, body, SketchKind::Strokes).await
+    sketch(st, tenant, deadline, id, q, h, body, SketchKind::Strokes).await
 }
 
+#[allow(clippy::too_many_arguments)] // the extractors of the two sketch routes
 async fn sketch(
     State(st): State<AppState>,
+    tenant: Tenant,
     Deadline(deadline): Deadline,
     Id(id): Id,
     QueryMap(q): QueryMap,
@@ -394,13 +419,13 @@ async fn sketch(
     kind: SketchKind,
 ) -> ApiResult {
     // An unknown session is a 404 whatever the body says.
-    st.service.session(&id).map_err(|e| st.err(e))?;
+    st.service.session(&id, &tenant).map_err(|e| st.err(e))?;
     let enc = negotiate(&h, &q)?;
     let expected = if_match(&h)?;
     let spec = parse::sketch_update(&v)?;
     let a = st
         .svc()
-        .sketch(&id, kind, spec, expected, enc, deadline)
+        .sketch(&id, &tenant, kind, spec, expected, enc, deadline)
         .await
         .map_err(|e| st.err(e))?;
     Ok(mesh_response(a, true))

@@ -19,6 +19,7 @@ use super::record::SessionRecord;
 use super::service::Service;
 use super::slot::{Guarded, Live, Slot, Snapshot};
 use super::template::Template;
+use super::tenant::Tenant;
 use super::{blocking, Answer, Error};
 use crate::mesh::TriMesh;
 
@@ -65,16 +66,18 @@ fn elapsed_ms(t: Instant) -> f64 {
 }
 
 impl Service {
-    /// Run `compute` as a change of session `id` (see the module documentation).
+    /// Run `compute` as a change of session `id`, if `tenant` sees it (see
+    /// the module documentation).
     pub(super) async fn change(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         if_match: Option<Vec<u64>>,
         enc: Encoding,
         deadline: Instant,
         compute: Compute,
     ) -> Result<Answer, Error> {
-        let slot = self.slot(id)?;
+        let slot = self.slot(id, tenant)?;
         let svc = self.clone();
         tokio::spawn(async move {
             svc.change_locked(slot, if_match, enc, deadline, compute)

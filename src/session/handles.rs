@@ -14,6 +14,7 @@ use super::repeat;
 use super::service::Service;
 use super::solve::{Computed, HandleUpdate};
 use super::spec::{resolve_handles, HandlesSpec};
+use super::tenant::Tenant;
 use super::{Answer, Error};
 use crate::deform::Weight;
 
@@ -23,6 +24,7 @@ impl Service {
     pub async fn set_handles(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         spec: HandlesSpec,
         if_match: Option<Vec<u64>>,
         enc: Encoding,
@@ -53,7 +55,8 @@ impl Service {
             });
             (live, change)
         });
-        self.change(id, if_match, enc, deadline, compute).await
+        self.change(id, tenant, if_match, enc, deadline, compute)
+            .await
     }
 }
 

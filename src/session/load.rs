@@ -64,7 +64,8 @@ impl Service {
                 usize::MAX,
                 s.meta.seq,
             ) {
-                Ok(t) => {
+                Ok(mut t) => {
+                    t.owner = s.meta.owner.clone();
                     self.templates.insert(Arc::new(t));
                     report.templates += 1;
                 }

@@ -21,9 +21,13 @@
 //! - [`spec`]: typed commands and their resolution against a mesh;
 //!   [`sketch_spec`]: the sketch command;
 //! - [`record`] and [`store`]: what is persisted and where;
+//! - [`tenant`]: who may see a template or session (its owner);
 //! - [`template`], [`encode`], [`cpu`], [`error`].
 //!
 //! Rules it keeps:
+//! - a template or session of another tenant is found nowhere: every lookup
+//!   by id ([`Service::template`], [`Service::session`]) and every listing
+//!   checks the owner, and a foreign id is not found, like an unknown one;
 //! - one change at a time per session, in arrival order (a fair tokio mutex
 //!   per session); sessions run in parallel; reads see the last acknowledged
 //!   [`slot::Snapshot`] without waiting;
@@ -55,6 +59,7 @@ pub mod solve;
 pub mod spec;
 pub mod store;
 pub mod template;
+pub mod tenant;
 pub mod uploads;
 
 pub use cpu::{CpuPool, CpuStats, JobError};
@@ -67,6 +72,7 @@ pub use slot::{Slot, Snapshot};
 pub use spec::{HandleSpec, HandlesSpec, Selector, SessionSpec, Target, TargetKind};
 pub use store::{Store, StoreError};
 pub use template::Template;
+pub use tenant::Tenant;
 
 /// A mesh answer, ready for HTTP.
 #[derive(Debug, Clone)]

@@ -59,6 +59,11 @@ pub struct SessionRecord {
     /// existed read as the default, `follow`.
     #[serde(default)]
     pub free_parts: FreeParts,
+    /// The tenant that opened the session (SHA-256 hex of its token, see
+    /// `session::tenant`); `None`: opened with authentication off, or
+    /// written before owners existed — visible only while it is off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub owner: Option<String>,
 }
 
 /// The sketch constraints a session keeps: they hold in every solve (handle
@@ -130,6 +135,9 @@ pub struct TemplateMeta {
     pub created_at: String,
     /// Upload order, for listing.
     pub seq: u64,
+    /// The tenant that uploaded it, as for [`SessionRecord::owner`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub owner: Option<String>,
 }
 
 impl SessionRecord {
@@ -216,6 +224,42 @@ mod tests {
         assert_eq!(json["free_parts"], "rest");
         assert_eq!(serde_json::from_value::<SessionRecord>(json).unwrap(), rest);
         assert!(serde_json::from_str::<FreeParts>("\"stay\"").is_err());
+    }
+
+    #[test]
+    fn records_without_an_owner_read_as_owned_by_nobody() {
+        let old = serde_json::json!({
+            "version": 1, "id": "s", "template": "bar", "method": "arap",
+            "weights": "cotangent", "iterations": 10, "tolerance": 1e-4,
+            "anchors": [], "roi": null, "handles": [], "weight": null,
+            "revision": 0, "created_at": "2026-01-01T00:00:00.000Z",
+            "updated_at": "2026-01-01T00:00:00.000Z"
+        });
+        let r: SessionRecord = serde_json::from_value(old).unwrap();
+        assert_eq!(r.owner, None);
+        // Owned by nobody: written as before, without the field.
+        assert!(serde_json::to_value(&r).unwrap().get("owner").is_none());
+        let mut owned = r.clone();
+        owned.owner = Some("ab".repeat(32));
+        let json = serde_json::to_value(&owned).unwrap();
+        assert_eq!(json["owner"], "ab".repeat(32));
+        assert_eq!(
+            serde_json::from_value::<SessionRecord>(json).unwrap(),
+            owned
+        );
+
+        let meta: TemplateMeta = serde_json::from_value(serde_json::json!({
+            "name": "spot", "content_type": null,
+            "created_at": "2026-01-01T00:00:00.000Z", "seq": 1
+        }))
+        .unwrap();
+        assert_eq!(meta.owner, None);
+        let owned = TemplateMeta {
+            owner: Some("cd".repeat(32)),
+            ..meta
+        };
+        let json = serde_json::to_value(&owned).unwrap();
+        assert_eq!(serde_json::from_value::<TemplateMeta>(json).unwrap(), owned);
     }
 
     #[test]

@@ -1,6 +1,7 @@
-//! The service core: its parts, readiness, counts and metrics, and the lookup
-//! of a session by id. The operations live beside it: [`super::handles`],
-//! [`super::sessions`], [`super::uploads`], [`super::load`].
+//! The service core: its parts, readiness, counts and metrics, and the
+//! lookups of a template and a session by id, where ownership is checked.
+//! The operations live beside it: [`super::handles`], [`super::sessions`],
+//! [`super::uploads`], [`super::load`].
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -11,7 +12,8 @@ use super::cpu::{CpuPool, CpuStats};
 use super::slot::{Slot, Snapshot};
 use super::store::Store;
 use super::template::{Registry, Template};
-use super::{wall_ms, Error};
+use super::tenant::Tenant;
+use super::{wall_ms, Error, Location};
 use crate::config::Config;
 
 /// Counts for metrics.
@@ -130,37 +132,54 @@ impl Service {
         }
     }
 
-    /// Every template, built-ins first.
-    pub fn templates(&self) -> Vec<Arc<Template>> {
-        self.templates.list()
+    /// Every template `tenant` sees, built-ins first.
+    pub fn templates(&self, tenant: &Tenant) -> Vec<Arc<Template>> {
+        let mut l = self.templates.list();
+        l.retain(|t| t.visible_to(tenant));
+        l
     }
 
-    pub fn template(&self, id: &str) -> Result<Arc<Template>, Error> {
+    /// Template `id`, unless `tenant` does not see it: then it is not
+    /// found, exactly like an unknown id.
+    pub fn template(&self, id: &str, tenant: &Tenant) -> Result<Arc<Template>, Error> {
+        self.template_at(id, tenant, None)
+    }
+
+    /// [`Service::template`], its refusal located at `at` in the request.
+    pub(super) fn template_at(
+        &self,
+        id: &str,
+        tenant: &Tenant,
+        at: Option<Location>,
+    ) -> Result<Arc<Template>, Error> {
         self.templates
             .get(id)
+            .filter(|t| t.visible_to(tenant))
             .ok_or_else(|| Error::TemplateNotFound {
                 id: id.to_string(),
-                at: None,
+                at,
             })
     }
 
-    /// The slot of session `id`, marked as used now.
-    pub(super) fn slot(&self, id: &str) -> Result<Arc<Slot>, Error> {
+    /// The slot of session `id`, marked as used now; another tenant's
+    /// session is not found, exactly like an unknown id (and not touched).
+    pub(super) fn slot(&self, id: &str, tenant: &Tenant) -> Result<Arc<Slot>, Error> {
         self.check_loaded()?;
         let s = self
             .sessions
             .read()
             .unwrap_or_else(|p| p.into_inner())
             .get(id)
+            .filter(|s| tenant.sees(s.owner.as_deref()))
             .cloned()
             .ok_or_else(|| Error::SessionNotFound { id: id.to_string() })?;
         s.touch(wall_ms());
         Ok(s)
     }
 
-    /// The acknowledged state of a session.
-    pub fn session(&self, id: &str) -> Result<(Arc<Slot>, Arc<Snapshot>), Error> {
-        let s = self.slot(id)?;
+    /// The acknowledged state of a session `tenant` sees.
+    pub fn session(&self, id: &str, tenant: &Tenant) -> Result<(Arc<Slot>, Arc<Snapshot>), Error> {
+        let s = self.slot(id, tenant)?;
         let snap = s.snapshot();
         Ok((s, snap))
     }

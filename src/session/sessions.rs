@@ -12,25 +12,23 @@ use super::service::Service;
 use super::slot::{Slot, Snapshot};
 use super::spec::{check_vertex_list, Selector, SessionSpec};
 use super::template::Template;
+use super::tenant::Tenant;
 use super::{blocking, wall_ms, Answer, Error};
 use crate::deform::Method;
 
 impl Service {
-    /// Open a session: resolve anchors and ROI, store the record, register it.
+    /// Open a session owned by `tenant` on a template it sees: resolve
+    /// anchors and ROI, store the record, register it.
     pub async fn create_session(
         self: &Arc<Self>,
         spec: SessionSpec,
+        tenant: &Tenant,
     ) -> Result<(Arc<Slot>, Arc<Snapshot>), Error> {
         self.check_loaded()?;
-        let t = self
-            .templates
-            .get(&spec.template)
-            .ok_or_else(|| Error::TemplateNotFound {
-                id: spec.template.clone(),
-                at: Some(Location::Template),
-            })?;
+        let t = self.template_at(&spec.template, tenant, Some(Location::Template))?;
         self.check_method_size(&spec, &t)?;
-        let record = new_record(&spec, &t)?;
+        let mut record = new_record(&spec, &t)?;
+        record.owner = tenant.owner();
         let slot = Arc::new(Slot::new(
             t.clone(),
             Snapshot {
@@ -88,8 +86,8 @@ impl Service {
     }
 
     /// Delete a session (waits for its in-flight change, if any).
-    pub async fn delete_session(self: &Arc<Self>, id: &str) -> Result<(), Error> {
-        let slot = self.slot(id)?;
+    pub async fn delete_session(self: &Arc<Self>, id: &str, tenant: &Tenant) -> Result<(), Error> {
+        let slot = self.slot(id, tenant)?;
         self.sessions
             .write()
             .unwrap_or_else(|p| p.into_inner())
@@ -117,10 +115,11 @@ impl Service {
     pub async fn session_mesh(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         enc: Encoding,
         deadline: Instant,
     ) -> Result<Answer, Error> {
-        let (slot, snap) = self.session(id)?;
+        let (slot, snap) = self.session(id, tenant)?;
         let revision = snap.record.revision;
         let (body, encode_s) = self
             .cpu
@@ -246,5 +245,6 @@ fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> 
         sketch: None,
         solved_revision: None,
         free_parts: spec.free_parts,
+        owner: None,
     })
 }

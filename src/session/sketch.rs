@@ -30,6 +30,7 @@ use super::slot::{apply_affine, Live};
 use super::solve::{check_positions, deform_error, solve_within_budget, Failure};
 use super::spec::constraints;
 use super::template::Template;
+use super::tenant::Tenant;
 use super::{Answer, Error};
 use crate::deform::{Constraints, DeformError, Deformer, Method, Weight};
 use crate::mesh::TriMesh;
@@ -48,9 +49,11 @@ pub enum SketchKind {
 impl Service {
     /// Align the session to a sketch (`/align`) or fit it (`/strokes`): a
     /// change of the session ([`super::change`]).
+    #[allow(clippy::too_many_arguments)] // the session, its tenant, the command and the request's options
     pub async fn sketch(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         kind: SketchKind,
         spec: SketchSpec,
         if_match: Option<Vec<u64>>,
@@ -66,7 +69,8 @@ impl Service {
             .run(live);
             (live, change.map(|c| Step::Commit(Box::new(c))))
         });
-        self.change(id, if_match, enc, deadline, compute).await
+        self.change(id, tenant, if_match, enc, deadline, compute)
+            .await
     }
 }
 

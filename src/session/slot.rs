@@ -128,6 +128,8 @@ pub struct Guarded {
 pub struct Slot {
     pub id: String,
     pub template: Arc<Template>,
+    /// The record's owner (fixed for the session's life), for lookups.
+    pub owner: Option<String>,
     /// tokio's mutex is fair: waiters are served in arrival order.
     pub guarded: Arc<tokio::sync::Mutex<Guarded>>,
     snapshot: RwLock<Arc<Snapshot>>,
@@ -141,6 +143,7 @@ impl Slot {
     pub fn new(template: Arc<Template>, snapshot: Snapshot, last_access_ms: u64) -> Slot {
         Slot {
             id: snapshot.record.id.clone(),
+            owner: snapshot.record.owner.clone(),
             template,
             guarded: Arc::new(tokio::sync::Mutex::new(Guarded::default())),
             snapshot: RwLock::new(Arc::new(snapshot)),

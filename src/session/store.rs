@@ -254,6 +254,7 @@ mod tests {
             sketch: None,
             solved_revision: None,
             free_parts: Default::default(),
+            owner: Some("ab".repeat(32)),
         }
     }
 
@@ -269,6 +270,7 @@ mod tests {
             content_type: Some("model/obj".into()),
             created_at: "x".into(),
             seq: 1,
+            owner: Some("cd".repeat(32)),
         };
         s.put_template("t1", &meta, b"v 0 0 0").unwrap();
         s.delete_session("b").unwrap();

@@ -4,6 +4,7 @@
 
 use std::sync::{Arc, RwLock};
 
+use super::tenant::Tenant;
 use crate::mesh::io::{Asset, Format, ImportError};
 use crate::mesh::{templates, Topology, TriMesh};
 
@@ -23,6 +24,9 @@ pub struct Template {
     pub bbox: ([f64; 3], [f64; 3]),
     /// Upload order (0 for built-ins), for listing.
     pub seq: u64,
+    /// The tenant that uploaded it (`None`: a built-in, or uploaded with
+    /// authentication off); see [`Template::visible_to`].
+    pub owner: Option<String>,
 }
 
 impl Template {
@@ -42,7 +46,14 @@ impl Template {
             topology,
             bbox,
             seq,
+            owner: None,
         }
+    }
+
+    /// Whether `tenant` may see (list, read, use) this template: a
+    /// built-in always, an upload when the tenant sees its owner.
+    pub fn visible_to(&self, tenant: &Tenant) -> bool {
+        self.builtin || tenant.sees(self.owner.as_deref())
     }
 
     /// A built-in template by id.

@@ -9,6 +9,7 @@ use super::encode::{self, Encoding};
 use super::record::{now_rfc3339, TemplateMeta};
 use super::service::Service;
 use super::template::Template;
+use super::tenant::Tenant;
 use super::{blocking, Answer, Error};
 use crate::mesh::io::Format;
 
@@ -16,9 +17,10 @@ use crate::mesh::io::Format;
 const MAX_NAME_CHARS: usize = 200;
 
 impl Service {
-    /// Import, store and register an upload.
+    /// Import, store and register an upload, owned by `tenant`.
     pub async fn upload_template(
         self: &Arc<Self>,
+        tenant: &Tenant,
         name: Option<String>,
         content_type: Option<String>,
         bytes: bytes::Bytes,
@@ -46,17 +48,19 @@ impl Service {
             content_type.clone(),
             bytes.clone(),
         );
-        let t = self
+        let mut t = self
             .cpu
             .run(deadline, move || {
                 Template::import(tid, tname, ct.as_deref(), &b, max_vertices, seq)
             })
             .await??;
+        t.owner = tenant.owner();
         let meta = TemplateMeta {
             name,
             content_type,
             created_at: now_rfc3339(),
             seq,
+            owner: t.owner.clone(),
         };
         let svc = self.clone();
         blocking(move || svc.store.put_template(&id, &meta, &bytes)).await??;
@@ -65,10 +69,11 @@ impl Service {
         Ok(t)
     }
 
-    /// Delete an upload: 403 for a built-in, 409 while a session uses it.
-    pub async fn delete_template(self: &Arc<Self>, id: &str) -> Result<(), Error> {
+    /// Delete an upload: 403 for a built-in, 409 while a session uses it,
+    /// 404 when `tenant` does not see it.
+    pub async fn delete_template(self: &Arc<Self>, id: &str, tenant: &Tenant) -> Result<(), Error> {
         self.check_loaded()?;
-        let t = self.template(id)?;
+        let t = self.template(id, tenant)?;
         if t.builtin {
             return Err(Error::BuiltinTemplate { id: id.to_string() });
         }
@@ -101,11 +106,12 @@ impl Service {
     pub async fn template_mesh(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         enc: Encoding,
         deadline: Instant,
     ) -> Result<Answer, Error> {
         self.check_loaded()?;
-        let t = self.template(id)?;
+        let t = self.template(id, tenant)?;
         let (body, encode_s) = self
             .cpu
             .run(deadline, move || encode::encode_template(&t, enc))
