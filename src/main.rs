@@ -107,6 +107,9 @@ async fn run(cfg: Config) -> Result<(), String> {
         let _ = out.flush();
     }
     tracing::info!(%addr, data_dir = %cfg.data_dir.display(), "listening");
+    if cfg.auth_tokens.is_empty() && !addr.ip().is_loopback() {
+        tracing::warn!(%addr, "no auth_tokens: every client reachable on this address sees, changes and deletes everything; set DEFORMD_AUTH_TOKENS");
+    }
 
     let (fatal_tx, fatal_rx) = tokio::sync::oneshot::channel::<String>();
     {
