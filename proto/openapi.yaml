@@ -69,8 +69,10 @@ paths:
       operationId: getMetrics
       tags: ["operations"]
       summary: Prometheus metrics
-      description: Requests, latency histograms, sessions, factorizations and their bytes, in the Prometheus text format.
-      security: []
+      description: Requests, latency histograms, sessions, factorizations and their bytes, in the Prometheus text format. Aggregates only; no tenant, template or session id. Open unless the server is started with `metrics_auth = true` (`DEFORMD_METRICS_AUTH=true`); then it needs any configured bearer token.
+      security:
+        - {}
+        - bearer: []
       responses:
         "200":
           description: Prometheus text exposition format.
@@ -78,12 +80,14 @@ paths:
             text/plain:
               schema:
                 type: string
+        "401":
+          $ref: "#/components/responses/Unauthorized"
   /v1/templates:
     get:
       operationId: listTemplates
       tags: ["templates"]
       summary: List templates
-      description: The built-in templates (always present) and the uploaded ones.
+      description: The built-in templates (always present) and the uploaded ones; with authentication on, only the uploads of the caller's token (its tenant).
       responses:
         "200":
           description: Every template.
@@ -579,7 +583,7 @@ components:
     bearer:
       type: http
       scheme: bearer
-      description: Only when the server is started with `DEFORMD_AUTH_TOKENS` (comma-separated); otherwise no authentication.
+      description: Only when the server is started with `DEFORMD_AUTH_TOKENS` (comma-separated tokens, or `sha256:<64 hex>` digests of them); otherwise no authentication. Each token is a tenant that owns the templates it uploads and the sessions it opens; another tenant's are answered 404 like an unknown id. Built-in templates are shared.
   parameters:
     TemplateId:
       name: id
@@ -829,7 +833,7 @@ components:
           schema:
             $ref: "#/components/schemas/Problem"
     NotFound:
-      description: No template or session with that id.
+      description: No template or session with that id, or one owned by another tenant (the same answer, so ids do not leak).
       content:
         application/problem+json:
           schema:
