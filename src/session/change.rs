@@ -27,6 +27,7 @@ use super::record::SessionRecord;
 use super::service::Service;
 use super::slot::{Guarded, Live, Slot, Snapshot};
 use super::template::Template;
+use super::tenant::Tenant;
 use super::{blocking, Answer, Error};
 use crate::mesh::TriMesh;
 
@@ -73,18 +74,20 @@ fn elapsed_ms(t: Instant) -> f64 {
 }
 
 impl Service {
-    /// Run `compute` as a change of session `id` (see the module documentation).
+    /// Run `compute` as a change of session `id`, if `tenant` sees it (see
+    /// the module documentation).
     #[allow(clippy::too_many_arguments)]
     pub(super) async fn change(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         kind: ChangeKind,
         if_match: Option<Vec<u64>>,
         enc: Encoding,
         deadline: Instant,
         compute: Compute,
     ) -> Result<Answer, Error> {
-        let slot = self.slot(id)?;
+        let slot = self.slot(id, tenant)?;
         let admission = Admission::enter(self, &slot, kind)?;
         let svc = self.clone();
         tokio::spawn(async move {

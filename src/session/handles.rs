@@ -15,6 +15,7 @@ use super::repeat;
 use super::service::Service;
 use super::solve::{Computed, HandleUpdate};
 use super::spec::{resolve_handles, HandlesSpec};
+use super::tenant::Tenant;
 use super::{Answer, Error};
 use crate::deform::Weight;
 
@@ -24,6 +25,7 @@ impl Service {
     pub async fn set_handles(
         self: &Arc<Self>,
         id: &str,
+        tenant: &Tenant,
         spec: HandlesSpec,
         if_match: Option<Vec<u64>>,
         enc: Encoding,
@@ -54,8 +56,16 @@ impl Service {
             });
             (live, change)
         });
-        self.change(id, ChangeKind::Move, if_match, enc, deadline, compute)
-            .await
+        self.change(
+            id,
+            tenant,
+            ChangeKind::Move,
+            if_match,
+            enc,
+            deadline,
+            compute,
+        )
+        .await
     }
 }
 
