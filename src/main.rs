@@ -10,8 +10,10 @@
 //!   they are loaded, and again once draining.
 //! - SIGTERM/SIGINT: readiness turns 503, the listener closes, in-flight
 //!   requests drain (bounded by the request timeout + 5 s), the store is
-//!   closed, exit 0. Cannot start (bad config, port taken, unreadable store):
-//!   one line on stderr, exit 2 (config) or 1.
+//!   closed, exit 0. Cannot start: one line on stderr and an exit code
+//!   (docs/operations.md "Exit codes"): 2 for a bad command line or config,
+//!   3 for a store that cannot be opened or read (the line names the file
+//!   and what to do), 1 for anything else (port taken, ...).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -21,7 +23,7 @@ use std::time::Duration;
 
 use deformd::api::AppState;
 use deformd::config::{Config, LogFormat};
-use deformd::session::Service;
+use deformd::session::{Error, Service, StoreError};
 use tracing_subscriber::EnvFilter;
 
 const USAGE: &str = "usage: deformd [--config FILE]\n\
@@ -63,7 +65,40 @@ fn main() -> ExitCode {
     };
     match rt.block_on(run(cfg)) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => fail(1, &e),
+        Err(Failure::Store(what, e)) => fail(
+            EXIT_STORE,
+            &format!(
+                "cannot {what} the store {}: {}; {}",
+                e.path,
+                e.reason,
+                e.remedy()
+            ),
+        ),
+        Err(Failure::Other(e)) => fail(1, &e),
+    }
+}
+
+/// Exit code of a store that cannot be opened or read.
+const EXIT_STORE: u8 = 3;
+
+/// Why `run` ended in failure.
+enum Failure {
+    /// The store could not be opened or read ("open", "load").
+    Store(&'static str, StoreError),
+    Other(String),
+}
+
+impl From<String> for Failure {
+    fn from(s: String) -> Failure {
+        Failure::Other(s)
+    }
+}
+
+/// A service error while opening or loading: store faults get their own exit code.
+fn store_failure(what: &'static str, e: Error) -> Failure {
+    match e {
+        Error::Storage(s) => Failure::Store(what, s),
+        other => Failure::Other(format!("cannot {what} the store: {other}")),
     }
 }
 
@@ -92,9 +127,9 @@ fn init_tracing(cfg: &Config) -> Result<(), String> {
     r.map_err(|e| format!("cannot set up logging: {e}"))
 }
 
-async fn run(cfg: Config) -> Result<(), String> {
+async fn run(cfg: Config) -> Result<(), Failure> {
     let cfg = Arc::new(cfg);
-    let service = Service::open(cfg.clone()).map_err(|e| format!("cannot open the store: {e}"))?;
+    let service = Service::open(cfg.clone()).map_err(|e| store_failure("open", e))?;
     let listener = tokio::net::TcpListener::bind(&cfg.bind)
         .await
         .map_err(|e| format!("cannot listen on {}: {e}", cfg.bind))?;
@@ -108,7 +143,7 @@ async fn run(cfg: Config) -> Result<(), String> {
     }
     tracing::info!(%addr, data_dir = %cfg.data_dir.display(), "listening");
 
-    let (fatal_tx, fatal_rx) = tokio::sync::oneshot::channel::<String>();
+    let (fatal_tx, fatal_rx) = tokio::sync::oneshot::channel::<Failure>();
     {
         let s = service.clone();
         tokio::spawn(async move {
@@ -121,7 +156,7 @@ async fn run(cfg: Config) -> Result<(), String> {
                     "ready"
                 ),
                 Err(e) => {
-                    let _ = fatal_tx.send(format!("cannot load the store: {e}"));
+                    let _ = fatal_tx.send(store_failure("load", e));
                 }
             }
         });
@@ -130,7 +165,7 @@ async fn run(cfg: Config) -> Result<(), String> {
     let app = deformd::app(AppState::new(service.clone()));
 
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
-    let fatal = Arc::new(tokio::sync::Mutex::new(None::<String>));
+    let fatal = Arc::new(tokio::sync::Mutex::new(None::<Failure>));
     let signal = {
         let s = service.clone();
         let fatal = fatal.clone();

@@ -432,7 +432,7 @@ fn binary_refuses_to_start_with_one_line() {
         ("DEFORMD_DATA_DIR", bad.path().display().to_string()),
     ]);
     let out = child.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(3));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("store") && err.trim().lines().count() == 1,

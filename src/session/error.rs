@@ -139,7 +139,7 @@ pub enum Error {
     #[error("the service is starting")]
     Starting,
     #[error("storage failed: {0}")]
-    Storage(String),
+    Storage(StoreError),
     #[error("internal error: {0}")]
     Internal(String),
 }
@@ -167,6 +167,6 @@ impl From<JobError> for Error {
 
 impl From<StoreError> for Error {
     fn from(e: StoreError) -> Error {
-        Error::Storage(e.to_string())
+        Error::Storage(e)
     }
 }

@@ -54,6 +54,9 @@ impl Service {
 
     fn load_templates(&self, report: &mut LoadReport) -> Result<(), Error> {
         let (stored, bad) = self.store.templates()?;
+        for id in &bad {
+            tracing::warn!(template = %id, "stored template record undecodable; skipped (kept in the store)");
+        }
         report.skipped += bad.len();
         for s in stored {
             match Template::import(
@@ -81,6 +84,9 @@ impl Service {
 
     fn load_sessions(&self, report: &mut LoadReport) -> Result<(), Error> {
         let (sessions, bad) = self.store.sessions()?;
+        for id in &bad {
+            tracing::warn!(session = %id, "stored session record undecodable; skipped (kept in the store)");
+        }
         report.skipped += bad.len();
         let now = wall_ms();
         let mut map = self.sessions.write().unwrap_or_else(|p| p.into_inner());

@@ -65,7 +65,7 @@ pub use record::SessionRecord;
 pub use service::{Service, Stats};
 pub use slot::{Slot, Snapshot};
 pub use spec::{HandleSpec, HandlesSpec, Selector, SessionSpec, Target, TargetKind};
-pub use store::{Store, StoreError};
+pub use store::{Store, StoreError, StoreFault};
 pub use template::Template;
 
 /// A mesh answer, ready for HTTP.
