@@ -115,6 +115,17 @@ paths:
         (`KHR_draco_mesh_compression`, `EXT_meshopt_compression`,
         `KHR_mesh_quantization`): 422 `unsupported-mesh`, `field` pointing
         where the document names it (`/extensionsRequired/0`, ...).
+
+        A glTF that breaks a rule of the format is 422 with `field` a JSON
+        pointer into the glTF: `invalid-mesh` for an index count that makes
+        no whole triangle (`/accessors/1/count`), sparse indices out of range
+        or not strictly increasing (`/accessors/0/sparse/indices`), a node
+        hierarchy that is no forest (`/nodes/1/children/0`);
+        `unsupported-mesh` for `asset.version` other than 2.x
+        (`/asset/version`), `asset.minVersion` above 2.0
+        (`/asset/minVersion`) and external buffer URIs (`/buffers/0/uri`),
+        which are never read. External image URIs are kept as they are and
+        never read or fetched.
       parameters:
         - $ref: "#/components/parameters/TemplateName"
       requestBody:

@@ -732,9 +732,13 @@ fn malformed_inputs_are_refused_not_panicking() {
                             pointer: "/extensionsUsed/0".into()
                         }
                     ),
-                    "external URI" | "POINTS" => {
+                    "POINTS" => {
                         assert!(matches!(e, ImportError::Unsupported(_)), "{what}: {msg}")
                     }
+                    "external URI" => assert!(
+                        matches!(&e, ImportError::UnsupportedAt { pointer, .. } if pointer == "/buffers/0/uri"),
+                        "{what}: {msg}"
+                    ),
                     "no meshes" => assert_eq!(e, ImportError::NoTriangles),
                     _ => assert!(matches!(e, ImportError::Gltf(_)), "{what}: {e:?}"),
                 }

@@ -295,9 +295,11 @@ fn from_import(e: ImportError) -> ApiError {
         ImportError::Unsupported(_) => {
             ApiError::new(S::UNPROCESSABLE_ENTITY, "unsupported-mesh", detail)
         }
-        ImportError::GeometryExtension { pointer, .. } => {
+        ImportError::GeometryExtension { pointer, .. }
+        | ImportError::UnsupportedAt { pointer, .. } => {
             ApiError::invalid("unsupported-mesh", detail, pointer)
         }
+        ImportError::Invalid { pointer, .. } => ApiError::invalid("invalid-mesh", detail, pointer),
         ImportError::Mesh(_) | ImportError::NoTriangles => {
             ApiError::new(S::UNPROCESSABLE_ENTITY, "invalid-mesh", detail)
         }

@@ -30,6 +30,15 @@ pub enum ImportError {
          which this service cannot read or rewrite; upload the asset without it"
     )]
     GeometryExtension { extension: String, pointer: String },
+    /// The document breaks a rule of glTF 2.0 at `pointer` (a JSON pointer
+    /// into the glTF): an index count that makes no whole triangle, a sparse
+    /// index out of range or out of order, a node hierarchy that is no forest.
+    #[error("glTF: {message} (at {pointer})")]
+    Invalid { message: String, pointer: String },
+    /// A valid glTF feature this service does not read, at `pointer`: an
+    /// asset version other than 2.x, an external buffer URI.
+    #[error("unsupported: {message} (at {pointer})")]
+    UnsupportedAt { message: String, pointer: String },
     #[error(transparent)]
     Mesh(#[from] MeshError),
     #[error("the file contains no triangles")]

@@ -16,6 +16,11 @@
 //!    inside the buffer. Index *values* are checked against the vertex count
 //!    here (the crate does not).
 //!
+//! 4. the rules of `gltf_rules`, each refused with the JSON pointer at
+//!    fault: `asset.version` 2.x and `minVersion` at most 2.0, a node
+//!    hierarchy that is a forest, index counts that make whole triangles,
+//!    sparse indices in range and strictly increasing.
+//!
 //! Geometry is read from the default scene (else scene 0, else every root
 //! node), node transforms composed in f64; TRIANGLES, TRIANGLE_STRIP and
 //! TRIANGLE_FAN are accepted (strips and fans triangulated with the spec's
@@ -39,7 +44,9 @@
 //! All buffers are merged into one (buffer 0, each part 8-byte aligned,
 //! bufferView offsets rewritten) so the exporter can write a GLB with a
 //! single BIN chunk. Image data URIs and external image URIs are kept as
-//! they are.
+//! they are; nothing external (buffer or image URI, relative path, `file:`,
+//! `http:`) is ever fetched or read: an external buffer is refused, an
+//! external image stays the client's own reference.
 
 use std::collections::HashSet;
 
@@ -52,6 +59,7 @@ use serde_json::{json, Value};
 
 use super::asset::{Document, PrimInstance};
 use super::error::ImportError;
+use super::gltf_rules;
 
 /// Extensions whose geometry this service cannot read or rewrite.
 const REFUSED_EXTENSIONS: [&str; 3] = [
@@ -157,12 +165,15 @@ fn parse(
     blob: Option<Vec<u8>>,
     max_vertices: usize,
 ) -> Result<Imported, ImportError> {
+    let mut value: Value =
+        serde_json::from_slice(json_bytes).map_err(|e| gltf_err(e.to_string()))?;
+    // The version first: a glTF 1.0 document is unsupported, not malformed.
+    gltf_rules::check_asset(&value)?;
     let mut root: gltf::json::Root =
         gltf::json::deserialize::from_slice(json_bytes).map_err(|e| gltf_err(e.to_string()))?;
     check_accessor_indices(&root)?;
-    let mut value: Value =
-        serde_json::from_slice(json_bytes).map_err(|e| gltf_err(e.to_string()))?;
     refuse_extensions(&value)?;
+    gltf_rules::check_node_forest(&value)?;
     // What is left of `extensionsRequired` leaves POSITION and indices as
     // core glTF stores them, so the geometry reads without it; the crate's
     // validator would refuse every name it does not implement. The list
@@ -299,11 +310,16 @@ fn resolve_buffers(
                             b.index()
                         )))
                     }
+                    // Never fetched nor read: refused as sent.
                     None => {
-                        return Err(ImportError::Unsupported(format!(
-                            "external buffer URI in buffer {} (embed buffers as data URIs or upload a GLB)",
-                            b.index()
-                        )))
+                        return Err(ImportError::UnsupportedAt {
+                            message: format!(
+                                "buffer {} names an external file; it is never fetched or read \
+                                 (embed buffers as data URIs or upload a GLB)",
+                                b.index()
+                            ),
+                            pointer: format!("/buffers/{}/uri", b.index()),
+                        })
                     }
                 }
             }
@@ -456,6 +472,7 @@ fn check_accessor(
         {
             return Err(bad());
         }
+        gltf_rules::check_sparse_indices(acc, buffers)?;
     }
     Ok(())
 }
@@ -615,6 +632,10 @@ fn read_primitive(
         )?;
     }
 
+    match &indices_acc {
+        Some(ix) => gltf_rules::check_index_count(mode, ix.count(), ix.index())?,
+        None => gltf_rules::check_index_count(mode, pos.count(), pos.index())?,
+    }
     let reader = prim.reader(|b| buffers.get(b.index()).map(Vec::as_slice));
     let positions: Vec<[f32; 3]> = reader
         .read_positions()
@@ -683,7 +704,7 @@ fn read_primitive(
 /// Triangles of a TRIANGLES / TRIANGLE_STRIP / TRIANGLE_FAN index list
 /// (glTF 2.0 §3.7.2.1: strip triangle i = (v_i, v_{i+1+i%2}, v_{i+2-i%2}),
 /// fan triangle i = (v_{i+1}, v_{i+2}, v_0)). A trailing partial triangle is
-/// ignored.
+/// ignored (`gltf_rules::check_index_count` refuses one before).
 fn triangulate(mode: Mode, ix: &[u32]) -> Vec<[u32; 3]> {
     match mode {
         Mode::TriangleStrip => (0..ix.len().saturating_sub(2))

@@ -7,6 +7,7 @@ pub mod error;
 mod frames;
 pub mod gltf_export;
 pub mod gltf_import;
+mod gltf_rules;
 pub mod obj;
 pub mod off;
 pub mod surface;
