@@ -237,7 +237,8 @@ async fn open(
     };
     let anchors = slab(lo[axis] - 1.0, lo[axis] + 0.15 * extent);
     let handle = slab(hi[axis] - 0.15 * extent, hi[axis] + 1.0);
-    let body = json!({"template": template, "method": method, "iterations": 10, "anchors": anchors});
+    let body =
+        json!({"template": template, "method": method, "iterations": 10, "anchors": anchors});
     let r = client
         .post(format!("{url}/v1/sessions"))
         .json(&body)
@@ -333,8 +334,7 @@ async fn client_loop(
             503 => {
                 tally.busy.push(ms);
                 let wait = Duration::from_secs(retry.unwrap_or(1).min(1));
-                tokio::time::sleep(wait.min(until.saturating_duration_since(Instant::now())))
-                    .await;
+                tokio::time::sleep(wait.min(until.saturating_duration_since(Instant::now()))).await;
             }
             s => tally.other.push((s, ms)),
         }
@@ -378,7 +378,9 @@ async fn plan(
         }
         Scenario::Overload => {
             let bunny = upload(client, url, "bunny").await?;
-            (0..args.sessions).map(|_| (bunny.clone(), "arap")).collect()
+            (0..args.sessions)
+                .map(|_| (bunny.clone(), "arap"))
+                .collect()
         }
     })
 }

@@ -129,38 +129,48 @@ async fn concurrent_clients_keep_per_session_order() {
         assert_eq!(app.state(&id).await.0, 10);
     }
 
-    // 16 concurrent updates on one session: all applied, one at a time.
+    // 16 concurrent updates on one session, one at a time: each is applied
+    // (answering its own solve) or, superseded by a newer one while it waited,
+    // answered 409 and not applied. Nothing acknowledged is lost or doubled.
     let id = Arc::new(laplacian_session(&app).await);
     let mut tasks = Vec::new();
     for k in 0..16 {
         let (app, id, rest, top) = (app.clone(), id.clone(), rest.clone(), top.clone());
         tasks.push(tokio::spawn(async move {
             let dz = 0.005 * (k + 1) as f64;
-            let (_, v) = app
-                .move_ok(
+            let r = app
+                .put_handles(
                     &id,
                     &json!({"handles": [{"box": top_box(), "translation": [0, 0, dz]}]}),
                 )
                 .await;
-            // Each answer is the solve of its own request.
+            let status = r.status().as_u16();
+            let v: Value = r.json().await.unwrap();
+            if status == 409 {
+                assert!(v["type"].as_str().unwrap().ends_with("/superseded"), "{v}");
+                return None;
+            }
+            assert_eq!(status, 200, "{v}");
             let p = positions(&v);
             for &i in top.iter() {
                 assert!((p[i][2] - rest[i][2] - dz).abs() < 1e-9);
             }
-            v["revision"].as_u64().unwrap()
+            Some(v["revision"].as_u64().unwrap())
         }));
     }
     let mut revs = Vec::new();
     for t in tasks {
-        revs.push(t.await.unwrap());
+        revs.extend(t.await.unwrap());
     }
     revs.sort_unstable();
+    let applied = revs.len() as u64;
+    assert!(applied >= 1);
     assert_eq!(
         revs,
-        (1..=16).collect::<Vec<_>>(),
+        (1..=applied).collect::<Vec<_>>(),
         "no lost or duplicated update"
     );
-    assert_eq!(app.state(&id).await.0, 16);
+    assert_eq!(app.state(&id).await.0, applied);
     let app = Arc::try_unwrap(app).ok().expect("no clone left");
     app.stop().await;
 }
@@ -432,7 +442,7 @@ fn binary_refuses_to_start_with_one_line() {
         ("DEFORMD_DATA_DIR", bad.path().display().to_string()),
     ]);
     let out = child.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(3));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("store") && err.trim().lines().count() == 1,
