@@ -22,6 +22,9 @@
 //! waits Retry-After), and the figures show how fast refusals come and how
 //! long admitted moves take.
 //!
+//! A client sends its next move when the previous answer arrives, but at
+//! most one per 16 ms: pointer events of a drag come at display rate.
+//!
 //! Each phase prints throughput, latency percentiles per status, and the
 //! server's peak resident memory (VmHWM) beside its memory budget.
 
@@ -152,6 +155,12 @@ impl Server {
 
     /// SIGTERM, then wait for the graceful exit.
     fn stop(mut self) -> BenchResult<()> {
+        let result = self.terminate();
+        std::mem::forget(self);
+        result
+    }
+
+    fn terminate(&mut self) -> BenchResult<()> {
         let pid = self.child.id().to_string();
         Command::new("kill")
             .args(["-TERM", &pid])
@@ -162,6 +171,14 @@ impl Server {
             return Err(format!("deformd exited with {status}"));
         }
         Ok(())
+    }
+}
+
+impl Drop for Server {
+    /// A bench that fails midway leaves no server behind.
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 }
 
@@ -212,14 +229,18 @@ async fn open(
     template: &str,
     method: &str,
 ) -> BenchResult<Target> {
-    let t: Value = client
-        .get(format!("{url}/v1/templates/{template}"))
+    let list: Value = client
+        .get(format!("{url}/v1/templates"))
         .send()
         .await
         .map_err(|e| e.to_string())?
         .json()
         .await
         .map_err(|e| e.to_string())?;
+    let t = list["templates"]
+        .as_array()
+        .and_then(|ts| ts.iter().find(|t| t["id"] == template))
+        .ok_or(format!("template {template} is not listed"))?;
     let bbox = |k: &str| -> BenchResult<[f64; 3]> {
         let a = t["bbox"][k].as_array().ok_or(format!("no bbox in {t}"))?;
         Ok(std::array::from_fn(|i| a[i].as_f64().unwrap_or(0.0)))
@@ -279,7 +300,13 @@ impl Tally {
     }
 }
 
-/// One closed-loop client: move the handle back and forth until `until`.
+/// The shortest interval between two moves of one client: pointer events of
+/// a drag come at display rate, 60 Hz.
+const FRAME: Duration = Duration::from_millis(16);
+
+/// One closed-loop client: move the handle back and forth until `until`,
+/// sending the next move when the answer arrives, but no sooner than a frame
+/// after the last one (a superseded move is answered at once).
 async fn client_loop(
     client: reqwest::Client,
     url: String,
@@ -289,7 +316,10 @@ async fn client_loop(
 ) -> Tally {
     let mut tally = Tally::default();
     let mut k = seed;
-    while Instant::now() < until {
+    let mut next = Instant::now();
+    while next < until {
+        tokio::time::sleep_until(next.into()).await;
+        next = Instant::now() + FRAME;
         k += 1;
         // A drag: a different target each time, within 10 % of the extent.
         let mut translation = [0.0; 3];

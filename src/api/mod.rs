@@ -207,7 +207,9 @@ fn on_response(res: &Response, latency: Duration, span: &Span) {
     {
         span.record("timings", t);
     }
-    if res.status().is_server_error() {
+    // A 503 is load shed by design (counted in the metrics), not a fault:
+    // logging each at warn would flood the log exactly under overload.
+    if res.status().is_server_error() && res.status() != StatusCode::SERVICE_UNAVAILABLE {
         tracing::warn!("answered");
     } else {
         tracing::info!("answered");

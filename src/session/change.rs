@@ -111,7 +111,7 @@ impl Service {
         let (mut guard, snap) = admission
             .wait(lock_for_change(&slot, if_match.as_deref(), deadline))
             .await?;
-        let permit = self.cpu.acquire(deadline).await?;
+        let permit = self.cpu.acquire_admitted(deadline).await?;
         let wait_ms = elapsed_ms(t0);
         let live = guard.live.take();
         let (svc, job_slot, job_snap) = (self.clone(), slot.clone(), snap.clone());

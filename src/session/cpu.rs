@@ -113,12 +113,23 @@ impl CpuPool {
     /// busy, unless admission refuses ([`admits`](Self::admits)) or
     /// `deadline` passes.
     pub async fn acquire(&self, deadline: Instant) -> Result<CpuPermit, JobError> {
+        self.take(deadline, true).await
+    }
+
+    /// Take a slot for a request admitted earlier (a session change, whose
+    /// admission counted it among those ahead): it waits its turn until
+    /// `deadline`, so refusals happen only on arrival, at once.
+    pub async fn acquire_admitted(&self, deadline: Instant) -> Result<CpuPermit, JobError> {
+        self.take(deadline, false).await
+    }
+
+    async fn take(&self, deadline: Instant, admit: bool) -> Result<CpuPermit, JobError> {
         let permit = match self.permits.clone().try_acquire_owned() {
             Ok(p) => p,
             Err(_) => {
                 let queued = self.waiting.fetch_add(1, Ordering::SeqCst);
                 let _leave = Leave(&self.waiting);
-                if !self.admits(queued) {
+                if admit && !self.admits(queued) {
                     return Err(JobError::Busy);
                 }
                 let acquire = self.permits.clone().acquire_owned();
