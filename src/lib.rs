@@ -18,12 +18,15 @@
 //!   the session store with expiry and memory accounting.
 //! - [`api`]: the axum router, request/response types, problem+json errors and
 //!   content negotiation; `app` builds the router for the binary and the tests.
+//! - [`fuzzing`]: one entry per fuzz target (`fuzz/`), bytes in, the
+//!   handlers' parse and validation path, panics when a property fails.
 //! - [`config`]: typed configuration: embedded defaults, a TOML file, `DEFORMD_*`
 //!   environment overrides.
 
 pub mod api;
 pub mod config;
 pub mod deform;
+pub mod fuzzing;
 pub mod media;
 pub mod mesh;
 mod names;

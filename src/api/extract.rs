@@ -79,24 +79,31 @@ impl<S: Send + Sync> FromRequest<S> for JsonBody {
             }
         }
         let bytes = read_body(req).await?;
-        serde_json::from_slice(&bytes).map(JsonBody).map_err(|e| {
-            // JSON has no NaN/Infinity; a literal too large for f64 is the
-            // only way to send a non-finite number: a 422, not a syntax error.
-            if is_out_of_range(&e) {
-                let a = ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    "non-finite",
-                    format!("a number is not finite as an f64: {e}"),
-                );
-                match out_of_range_pointer(&bytes, &e) {
-                    Some(pointer) => a.field(pointer),
-                    None => a,
-                }
-            } else {
-                ApiError::bad_request(format!("the body is not valid JSON: {e}"))
-            }
-        })
+        json_value(&bytes).map(JsonBody)
     }
+}
+
+/// The JSON value of a request body: 400 when it is not JSON, 422
+/// `non-finite` (with the pointer of the literal when it can be located)
+/// when a number is too large for an f64. The one parse of every JSON body.
+pub fn json_value(bytes: &[u8]) -> Result<Value, ApiError> {
+    serde_json::from_slice(bytes).map_err(|e| {
+        // JSON has no NaN/Infinity; a literal too large for f64 is the
+        // only way to send a non-finite number: a 422, not a syntax error.
+        if is_out_of_range(&e) {
+            let a = ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "non-finite",
+                format!("a number is not finite as an f64: {e}"),
+            );
+            match out_of_range_pointer(bytes, &e) {
+                Some(pointer) => a.field(pointer),
+                None => a,
+            }
+        } else {
+            ApiError::bad_request(format!("the body is not valid JSON: {e}"))
+        }
+    })
 }
 
 fn is_out_of_range(e: &serde_json::Error) -> bool {

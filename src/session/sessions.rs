@@ -207,7 +207,7 @@ impl Service {
 
 /// The record of a new session on `t`: anchors and ROI resolved to sorted
 /// vertex sets, no handles yet, revision 0.
-fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> {
+pub(crate) fn new_record(spec: &SessionSpec, t: &Template) -> Result<SessionRecord, Error> {
     let rest = &t.mesh.positions;
     let sorted = |s: &Selector, at: fn(SelectorPart) -> Location| -> Result<Vec<u32>, Error> {
         check_vertex_list(s, rest.len(), at)?;

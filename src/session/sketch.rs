@@ -127,29 +127,7 @@ impl SketchUpdate<'_> {
 
     /// The processed sketch, its refusals located in the request.
     fn sketch(&self) -> Result<Sketch, Error> {
-        let strokes: Vec<Stroke> = self
-            .spec
-            .strokes
-            .iter()
-            .map(|s| Stroke {
-                points: s.points.clone(),
-                closed: s.closed,
-            })
-            .collect();
-        let pairs: Vec<(usize, [f64; 2], u32)> = self
-            .spec
-            .correspondences
-            .iter()
-            .map(|c| (c.stroke, c.point, c.vertex))
-            .collect();
-        Sketch::new(
-            &self.spec.view,
-            &strokes,
-            &self.spec.smoothing,
-            &pairs,
-            self.job.snap.rest.positions.len(),
-        )
-        .map_err(sketch_error)
+        process_sketch(self.spec, self.job.snap.rest.positions.len())
     }
 
     /// Align the state to the pins: rest pose, positions and handle targets
@@ -403,6 +381,26 @@ impl SketchUpdate<'_> {
     }
 }
 
+/// Step 1 of a sketch update: the strokes of `spec` processed and its
+/// correspondences snapped, on a mesh of `vertex_count` vertices; every
+/// refusal located in the request.
+pub(crate) fn process_sketch(spec: &SketchSpec, vertex_count: usize) -> Result<Sketch, Error> {
+    let strokes: Vec<Stroke> = spec
+        .strokes
+        .iter()
+        .map(|s| Stroke {
+            points: s.points.clone(),
+            closed: s.closed,
+        })
+        .collect();
+    let pairs: Vec<(usize, [f64; 2], u32)> = spec
+        .correspondences
+        .iter()
+        .map(|c| (c.stroke, c.point, c.vertex))
+        .collect();
+    Sketch::new(&spec.view, &strokes, &spec.smoothing, &pairs, vertex_count).map_err(sketch_error)
+}
+
 /// The fit RMS of `positions` without fitting (`fit: "none"`): 0 without strokes.
 fn fit_rms(
     sketch: &Sketch,
@@ -438,7 +436,7 @@ fn stored_constraint_error(e: crate::deform::ConstraintError) -> Error {
 }
 
 /// A refusal of the sketch, located in the request.
-fn sketch_error(e: SketchError) -> Error {
+pub(crate) fn sketch_error(e: SketchError) -> Error {
     let detail = e.to_string();
     let at_corr = |index, part| Location::Correspondence { index, part };
     match e {
