@@ -1,0 +1,7 @@
+//! Fuzz target `import_gltf`: [`deformd::fuzzing::import_gltf`] must not panic or hang
+//! on any input (its properties are asserted inside).
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = deformd::fuzzing::import_gltf(data);
+});
