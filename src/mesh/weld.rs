@@ -4,7 +4,10 @@
 //! the solver must see one vertex per position or the surface tears under
 //! deformation. Solver vertex *i* is the *i*-th distinct position in order of
 //! first appearance (docs/http.md, "Vertex indices"); positions are compared
-//! bit-for-bit (no tolerance), with `-0.0 == 0.0`.
+//! bit-for-bit (no tolerance) at the f32 precision the asset stores them in,
+//! with `-0.0 == 0.0`: two positions that only f64 tells apart are one glTF
+//! position, so they must be one solver vertex, or an exported template would
+//! import again with other vertex indices.
 
 use std::collections::HashMap;
 
@@ -27,16 +30,24 @@ impl Welded {
     }
 }
 
-fn key(p: &[f64; 3]) -> [u64; 3] {
-    // +0.0 and -0.0 are the same position.
-    p.map(|c| if c == 0.0 { 0u64 } else { c.to_bits() })
+fn key(p: &[f64; 3]) -> [u32; 3] {
+    // As stored (f32); +0.0 and -0.0 are the same position.
+    p.map(|c| {
+        let f = c as f32;
+        if f == 0.0 {
+            0
+        } else {
+            f.to_bits()
+        }
+    })
 }
 
-/// Weld `positions` (#V by 3) into distinct positions (#W by 3).
+/// Weld `positions` (#V by 3) into positions distinct in f32 (#W by 3);
+/// each keeps the f64 value of its first appearance.
 ///
 /// A list without duplicates keeps its order and indices exactly.
 pub fn weld(positions: &[[f64; 3]]) -> Welded {
-    let mut first: HashMap<[u64; 3], u32> = HashMap::with_capacity(positions.len());
+    let mut first: HashMap<[u32; 3], u32> = HashMap::with_capacity(positions.len());
     let mut out = Vec::with_capacity(positions.len());
     let map = positions
         .iter()
@@ -78,5 +89,31 @@ mod tests {
         assert_eq!(w.positions.len(), 3);
         assert_eq!(w.original_to_welded, vec![0, 1, 0, 1, 2]);
         assert_eq!(w.remap(&[[0, 3, 4]]), vec![[0, 1, 2]]);
+    }
+
+    /// Positions that only f64 tells apart are one position as stored (f32):
+    /// one vertex, with the first one's value.
+    #[test]
+    fn merges_positions_equal_in_f32() {
+        let a = 0.1;
+        let b = 0.1 + 1e-12;
+        assert_ne!(a, b);
+        assert_eq!(a as f32, b as f32);
+        let p = vec![
+            [a, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [b, 0.0, 0.0],
+            [0.0, 0.0, 0.0],
+            [1e-50, 0.0, -0.0],
+        ];
+        let w = weld(&p);
+        assert_eq!(w.original_to_welded, vec![0, 1, 0, 2, 2]);
+        assert_eq!(
+            w.positions,
+            vec![[a, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        );
+        // Distinct in f32: kept apart, however close.
+        let c = f64::from(f32::from_bits((0.1f32).to_bits() + 1));
+        assert_eq!(weld(&[[a, 0.0, 0.0], [c, 0.0, 0.0]]).positions.len(), 2);
     }
 }
