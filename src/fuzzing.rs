@@ -8,7 +8,8 @@
 //!
 //! - a refusal is always a 4xx (a bad input is never a 5xx);
 //! - an imported mesh has finite positions, exports as GLB and as `.gltf`,
-//!   and the exported GLB imports again with the same vertex and face counts;
+//!   and the exported GLB imports again with the same solver vertices (as
+//!   f32, in order) and face count;
 //! - an accepted body yields finite values only (selectors, targets, the
 //!   resolved handle targets, processed strokes, pins and the alignment).
 //!
@@ -140,10 +141,23 @@ fn import(bytes: &[u8], content_type: &str) -> Result<(), ApiError> {
         .unwrap_or_else(|e| panic!("an imported mesh does not export as .gltf: {e}"));
     let again = Template::import(String::new(), String::new(), None, &glb, max, 2)
         .unwrap_or_else(|e| panic!("the exported GLB of an imported mesh does not import: {e}"));
+    let as_stored = |t: &Template| -> Vec<[f32; 3]> {
+        t.mesh
+            .positions
+            .iter()
+            .map(|p| p.map(|c| c as f32))
+            .collect()
+    };
     assert_eq!(
-        (again.mesh.vertex_count(), again.mesh.triangles.len()),
-        (t.mesh.vertex_count(), t.mesh.triangles.len()),
-        "the exported GLB imports with other vertex and face counts"
+        again.mesh.triangles.len(),
+        t.mesh.triangles.len(),
+        "the exported GLB imports with another face count"
+    );
+    assert!(
+        as_stored(&again) == as_stored(&t),
+        "the exported GLB imports with other solver vertices ({} for {})",
+        again.mesh.vertex_count(),
+        t.mesh.vertex_count()
     );
     Ok(())
 }

@@ -577,10 +577,12 @@ fn obj_with_uvs_becomes_a_textured_gltf() {
     assert_eq!(p.positions.len(), 6, "vertices split by (position, uv)");
     let uvs = p.uvs.as_ref().expect("TEXCOORD_0");
     assert_eq!(uvs[0], [0.0, 1.0], "v flipped to glTF's origin");
-    // Corner 1 (file vertex 1) appears twice with different UVs, same place.
-    assert_eq!(p.positions[0], p.positions[3]);
-    assert_eq!(p.positions[2], p.positions[4]);
-    assert!(close32(&p.positions[1], &moved[1].map(|c| c as f32), 1e-7));
+    // The (position, uv) pairs ordered by file position: vertices 0 and 2 on
+    // the seam appear twice each with different UVs, same place.
+    assert_eq!(p.positions[0], p.positions[1]);
+    assert_eq!(p.positions[3], p.positions[4]);
+    assert!(close32(&p.positions[2], &moved[1].map(|c| c as f32), 1e-7));
+    assert!(close32(&p.positions[5], &moved[3].map(|c| c as f32), 1e-7));
 
     let off = b"OFF\n4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3\n";
     let b = Asset::import(off, Format::Off, 100).unwrap();

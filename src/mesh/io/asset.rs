@@ -357,9 +357,10 @@ impl Asset {
     /// Convert a polygon file (OBJ, OFF) into an asset. Solver vertices are
     /// the file's distinct positions in file order (so a file without
     /// duplicate positions keeps its indices). When the file has UVs on every
-    /// corner, glTF vertices are the distinct (position, uv) pairs in order of
-    /// first use and carry TEXCOORD_0; otherwise glTF vertex *i* is file
-    /// position *i*.
+    /// corner, glTF vertices are the distinct (position, uv) pairs, ordered by
+    /// position (see [`uv_vertices`]), and carry TEXCOORD_0; otherwise glTF
+    /// vertex *i* is file position *i*. Either way the exported document
+    /// imports again with the same solver vertices, in the same order.
     pub fn from_surface(s: Surface) -> Result<Asset, ImportError> {
         if s.triangles.is_empty() {
             return Err(ImportError::NoTriangles);
@@ -396,24 +397,7 @@ impl Asset {
                 None,
                 file_triangles.clone(),
             ),
-            Some(tt) => {
-                let mut pair: HashMap<(u32, u32), u32> = HashMap::new();
-                let (mut pos_index, mut uvs) = (Vec::new(), Vec::new());
-                let tris = file_triangles
-                    .iter()
-                    .zip(tt.iter())
-                    .map(|(t, u)| {
-                        std::array::from_fn(|k| {
-                            *pair.entry((t[k], u[k])).or_insert_with(|| {
-                                pos_index.push(t[k]);
-                                uvs.push(s.texcoords[u[k] as usize]);
-                                (pos_index.len() - 1) as u32
-                            })
-                        })
-                    })
-                    .collect();
-                (pos_index, Some(uvs), tris)
-            }
+            Some(tt) => uv_vertices(file_positions.len(), &file_triangles, tt, &s.texcoords),
         };
         if gl_pos_index.len() > u32::MAX as usize {
             return Err(ImportError::TooManyVertices {
@@ -555,6 +539,65 @@ impl Asset {
     pub fn export_rest(&self, format: ExportFormat) -> Result<Vec<u8>, ExportError> {
         self.export(&self.mesh.positions, format)
     }
+}
+
+/// The glTF vertices of a polygon file with UVs on every corner: one per
+/// distinct (position, uv) pair of the `triangles` (#T, file positions) and
+/// their `corner_uvs` (#T, indices into `texcoords`), ordered by file position
+/// (pairs of one position in order of first use), and one with a zero UV for
+/// each of the `positions` no triangle uses. So the first glTF vertex of each
+/// position comes in file order, and a re-import welds the same solver
+/// vertices in the same order, unreferenced ones included.
+fn uv_vertices(
+    positions: usize,
+    triangles: &[[u32; 3]],
+    corner_uvs: &[[u32; 3]],
+    texcoords: &[[f32; 2]],
+) -> GlVertices {
+    let mut pair: HashMap<(u32, u32), u32> = HashMap::new();
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
+    let corners: Vec<[u32; 3]> = triangles
+        .iter()
+        .zip(corner_uvs)
+        .map(|(t, u)| {
+            std::array::from_fn(|k| {
+                *pair.entry((t[k], u[k])).or_insert_with(|| {
+                    pairs.push((t[k], u[k]));
+                    (pairs.len() - 1) as u32
+                })
+            })
+        })
+        .collect();
+    let mut used = vec![false; positions];
+    for &(p, _) in &pairs {
+        used[p as usize] = true;
+    }
+    // (position, pair in order of first use, or none for an unused position)
+    let mut order: Vec<(u32, Option<u32>)> = (0..pairs.len() as u32)
+        .map(|k| (pairs[k as usize].0, Some(k)))
+        .chain(
+            (0..positions as u32)
+                .filter(|&p| !used[p as usize])
+                .map(|p| (p, None)),
+        )
+        .collect();
+    order.sort_by_key(|&(p, k)| (p, k));
+    let mut new_index = vec![0u32; pairs.len()];
+    for (i, &(_, k)) in order.iter().enumerate() {
+        if let Some(k) = k {
+            new_index[k as usize] = i as u32;
+        }
+    }
+    let pos_index = order.iter().map(|&(p, _)| p).collect();
+    let uvs = order
+        .iter()
+        .map(|&(_, k)| k.map_or([0.0, 0.0], |k| texcoords[pairs[k as usize].1 as usize]))
+        .collect();
+    let tris = corners
+        .iter()
+        .map(|t| t.map(|k| new_index[k as usize]))
+        .collect();
+    (pos_index, Some(uvs), tris)
 }
 
 /// Weld glTF vertices into solver vertices: one per distinct
