@@ -19,6 +19,8 @@
 //! - [`api`]: the axum router, request/response types, problem+json errors and
 //!   content negotiation; `app` builds the router for the binary and the tests.
 //! - [`auth`]: bearer tokens as SHA-256 digests; the tenant a token stands for.
+//! - [`fuzzing`]: one entry per fuzz target (`fuzz/`), bytes in, the
+//!   handlers' parse and validation path, panics when a property fails.
 //! - [`config`]: typed configuration: embedded defaults, a TOML file, `DEFORMD_*`
 //!   environment overrides.
 
@@ -26,6 +28,7 @@ pub mod api;
 pub mod auth;
 pub mod config;
 pub mod deform;
+pub mod fuzzing;
 pub mod media;
 pub mod mesh;
 mod names;
