@@ -284,6 +284,8 @@ struct Tally {
     ok: Vec<f64>,
     superseded: Vec<f64>,
     busy: Vec<f64>,
+    /// 503 `factor-budget`: no idle session left to evict.
+    budget: Vec<f64>,
     other: Vec<(u16, f64)>,
     transport: usize,
     refactorized: usize,
@@ -294,6 +296,7 @@ impl Tally {
         self.ok.extend(o.ok);
         self.superseded.extend(o.superseded);
         self.busy.extend(o.busy);
+        self.budget.extend(o.budget);
         self.other.extend(o.other);
         self.transport += o.transport;
         self.refactorized += o.refactorized;
@@ -349,12 +352,11 @@ async fn client_loop(
             .get("retry-after")
             .and_then(|h| h.to_str().ok())
             .and_then(|h| h.parse::<u64>().ok());
-        let body = r.bytes().await;
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
-        if body.is_err() {
+        let Ok(body) = r.bytes().await else {
             tally.transport += 1;
             continue;
-        }
+        };
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
         match status {
             200 => {
                 tally.ok.push(ms);
@@ -362,7 +364,15 @@ async fn client_loop(
             }
             409 => tally.superseded.push(ms),
             503 => {
-                tally.busy.push(ms);
+                let kind: Value = serde_json::from_slice(&body).unwrap_or_default();
+                if kind["type"]
+                    .as_str()
+                    .is_some_and(|t| t.ends_with("/factor-budget"))
+                {
+                    tally.budget.push(ms);
+                } else {
+                    tally.busy.push(ms);
+                }
                 let wait = Duration::from_secs(retry.unwrap_or(1).min(1));
                 tokio::time::sleep(wait.min(until.saturating_duration_since(Instant::now()))).await;
             }
@@ -442,6 +452,20 @@ async fn phase(
     }
     let wall = t0.elapsed().as_secs_f64();
     let rss = server.peak_rss();
+    let metrics = client
+        .get(format!("{}/metrics", server.url))
+        .send()
+        .await
+        .map_err(|e| e.to_string())?
+        .text()
+        .await
+        .map_err(|e| e.to_string())?;
+    let gauge = |name: &str| {
+        metrics
+            .lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
     println!(
         "{name}: {} clients on {} sessions for {wall:.1} s: {:.1} moves/s acknowledged, {} refactorized",
         args.clients(),
@@ -452,6 +476,7 @@ async fn phase(
     line("200", &tally.ok);
     line("409 supers.", &tally.superseded);
     line("503 busy", &tally.busy);
+    line("503 budget", &tally.budget);
     println!(
         "  errors      {} other statuses {:?}, {} transport failures",
         tally.other.len(),
@@ -459,9 +484,11 @@ async fn phase(
         tally.transport
     );
     println!(
-        "  peak RSS    {:.0} MB (memory budget {:.0} MB)",
+        "  peak RSS    {:.0} MB (memory budget {:.0} MB; engine state at the end {:.0} MB, {} evictions so far)",
         rss as f64 / 1048576.0,
-        args.budget as f64 / 1048576.0
+        args.budget as f64 / 1048576.0,
+        gauge("deformd_engine_bytes") / 1048576.0,
+        gauge("deformd_evictions_total")
     );
     Ok(tally)
 }
@@ -491,6 +518,9 @@ async fn run() -> BenchResult<()> {
     let second = phase(&client, &server, &targets, &args, "phase 2 (after restart)").await?;
     server.stop()?;
 
+    // Within capacity nothing may fail; a budget smaller than the sessions'
+    // engine state may refuse moves (503 factor-budget) while every other
+    // session is busy, which the figures show apart.
     if args.scenario == Scenario::Mixed {
         for (name, t) in [("phase 1", &first), ("phase 2", &second)] {
             let errors = t.other.len() + t.transport + t.busy.len() + t.superseded.len();

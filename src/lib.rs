@@ -30,6 +30,7 @@ pub mod config;
 pub mod deform;
 pub mod fuzzing;
 pub mod media;
+pub mod memory;
 pub mod mesh;
 mod names;
 pub mod session;

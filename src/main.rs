@@ -30,6 +30,7 @@ const USAGE: &str = "usage: deformd [--config FILE]\n\
 Serves the deformd HTTP API. Keys: config/default.toml; environment DEFORMD_* overrides.";
 
 fn main() -> ExitCode {
+    deformd::memory::return_freed_memory();
     let mut config_file: Option<PathBuf> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
