@@ -116,7 +116,9 @@ pub enum Error {
     Import(#[from] ImportError),
     #[error("too many sessions: the limit is {limit}; delete one or retry later")]
     TooManySessions { limit: usize },
-    #[error("the factorization memory budget is used up by other sessions; retry later")]
+    #[error(
+        "the memory budget is used up by sessions that are busy (none idle to evict); retry later"
+    )]
     FactorBudget,
     #[error(
         "this constraint set needs a {needed}-byte factorization, more than the whole budget of {limit} bytes"

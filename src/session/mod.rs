@@ -17,7 +17,7 @@
 //! - [`uploads`]: uploading, reading and deleting templates;
 //! - [`load`]: restoring templates and sessions from the store at start;
 //! - [`service`]: the [`Service`] itself (readiness, counts, metrics);
-//! - [`slot`]: one session in memory; [`budget`]: the factorization budget;
+//! - [`slot`]: one session in memory; [`budget`]: the memory budget and eviction;
 //! - [`spec`]: typed commands and their resolution against a mesh;
 //!   [`sketch_spec`]: the sketch command;
 //! - [`record`] and [`store`]: what is persisted and where;
@@ -32,7 +32,11 @@
 //!   per session); sessions run in parallel; reads see the last acknowledged
 //!   [`slot::Snapshot`] without waiting;
 //! - CPU work (import, solve, encode) runs on the blocking pool behind the CPU
-//!   pool's bound; over it, [`Error::Busy`];
+//!   pool's bound; a change is admitted ([`queue`]) before it waits, and over
+//!   capacity is refused at once ([`Error::Busy`]) or, a waiting move, is
+//!   superseded by the next move of its session ([`Error::Superseded`]);
+//! - the engine state of all sessions stays within the memory budget: idle
+//!   sessions are evicted to make room ([`budget`]);
 //! - a change is written to the store before it is acknowledged, and a failed
 //!   request changes nothing (the engine state, a cache, is dropped when a
 //!   failure may have touched it);
