@@ -3,9 +3,9 @@
 //! graceful shutdown, and the `deformd` binary itself.
 
 mod common;
+use common::binary::{deformd, listening_addr, start, wait_ready};
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -318,39 +318,12 @@ async fn graceful_shutdown_drains_in_flight_requests() {
     );
 }
 
-fn spawn_binary(envs: &[(&str, String)]) -> std::process::Child {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_deformd"));
-    for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("DEFORMD_")) {
-        cmd.env_remove(k);
-    }
-    for (k, v) in envs {
-        cmd.env(k, v);
-    }
-    cmd.stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn deformd")
-}
-
-/// The address from the binary's first stdout line, `listening on http://ADDR`.
-fn listening_addr(child: &mut std::process::Child) -> String {
-    let mut out = BufReader::new(child.stdout.take().expect("piped stdout"));
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    line.trim()
-        .strip_prefix("listening on http://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .to_string()
-}
-
 #[test]
 fn binary_serves_and_exits_zero_on_sigterm() {
     let dir = TempDir::new("bin");
-    let mut child = spawn_binary(&[
-        ("DEFORMD_BIND", "127.0.0.1:0".into()),
-        ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
-        ("DEFORMD_LOG_FORMAT", "json".into()),
-    ]);
+    let mut cmd = deformd(dir.path());
+    cmd.env("DEFORMD_LOG_FORMAT", "json");
+    let mut child = cmd.spawn().expect("spawn deformd");
     let addr = listening_addr(&mut child);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
@@ -414,20 +387,20 @@ fn binary_refuses_to_start_with_one_line() {
     // Port taken.
     let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let dir = TempDir::new("bin-fail");
-    let child = spawn_binary(&[
-        ("DEFORMD_BIND", taken.local_addr().unwrap().to_string()),
-        ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
-    ]);
+    let child = deformd(dir.path())
+        .env("DEFORMD_BIND", taken.local_addr().unwrap().to_string())
+        .spawn()
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     assert_ne!(out.status.code(), Some(0));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("cannot listen"), "{err}");
     // Bad config value.
-    let child = spawn_binary(&[
-        ("DEFORMD_LIMITS__MAX_BODY_BYTES", "lots".into()),
-        ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
-    ]);
+    let child = deformd(dir.path())
+        .env("DEFORMD_LIMITS__MAX_BODY_BYTES", "lots")
+        .spawn()
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(
@@ -437,10 +410,7 @@ fn binary_refuses_to_start_with_one_line() {
     // Unreadable store.
     let bad = TempDir::new("bin-bad-store");
     std::fs::write(bad.path().join("deformd.redb"), vec![7u8; 4096]).unwrap();
-    let child = spawn_binary(&[
-        ("DEFORMD_BIND", "127.0.0.1:0".into()),
-        ("DEFORMD_DATA_DIR", bad.path().display().to_string()),
-    ]);
+    let child = deformd(bad.path()).spawn().unwrap();
     let out = child.wait_with_output().unwrap();
     assert_eq!(out.status.code(), Some(3));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -493,31 +463,12 @@ async fn gzip_when_asked_and_enabled() {
 /// and exactly its positions.
 #[test]
 fn acknowledged_updates_survive_sigkill() {
-    fn start(dir: &TempDir) -> (std::process::Child, String) {
-        let mut child = spawn_binary(&[
-            ("DEFORMD_BIND", "127.0.0.1:0".into()),
-            ("DEFORMD_DATA_DIR", dir.path().display().to_string()),
-        ]);
-        let addr = listening_addr(&mut child);
-        (child, format!("http://{addr}"))
-    }
-    async fn ready(c: &reqwest::Client, url: &str) {
-        for _ in 0..200 {
-            if let Ok(r) = c.get(format!("{url}/ready")).send().await {
-                if r.status() == 200 {
-                    return;
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        panic!("not ready");
-    }
     let dir = TempDir::new("sigkill");
     let rt = tokio::runtime::Runtime::new().unwrap();
     let c = reqwest::Client::new();
-    let (mut child, url) = start(&dir);
+    let (mut child, url) = start(deformd(dir.path()));
     let (id, last) = rt.block_on(async {
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         let s: Value = c
             .post(format!("{url}/v1/sessions"))
             .json(&json!({"template": "bar", "method": "arap", "iterations": 2, "anchors": {"box": {"min": [-1, -1, -1], "max": [1, 0.05, 1]}}}))
@@ -544,9 +495,9 @@ fn acknowledged_updates_survive_sigkill() {
     child.kill().unwrap(); // SIGKILL: no drain, no flush
     child.wait().unwrap();
 
-    let (mut child, url) = start(&dir);
+    let (mut child, url) = start(deformd(dir.path()));
     rt.block_on(async {
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         let v: Value = c
             .get(format!("{url}/v1/sessions/{id}/mesh?format=json"))
             .send()

@@ -12,10 +12,7 @@
 //! Run with `--nocapture` to see the measured figures.
 
 mod common;
-
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-use std::time::Duration;
+use common::binary::{deformd, start, wait_ready};
 
 use common::*;
 use deformd::mesh::TriMesh;
@@ -1100,41 +1097,6 @@ fn handle_error(handles: &Value, p: &[[f64; 3]]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-fn spawn_binary(dir: &TempDir) -> (std::process::Child, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_deformd"));
-    for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("DEFORMD_")) {
-        cmd.env_remove(k);
-    }
-    let mut child = cmd
-        .env("DEFORMD_BIND", "127.0.0.1:0")
-        .env("DEFORMD_DATA_DIR", dir.path())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn deformd");
-    let mut out = BufReader::new(child.stdout.take().expect("piped stdout"));
-    let mut line = String::new();
-    out.read_line(&mut line).unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on http://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .to_string();
-    (child, format!("http://{addr}"))
-}
-
-async fn ready(c: &reqwest::Client, url: &str) {
-    for _ in 0..200 {
-        if let Ok(r) = c.get(format!("{url}/ready")).send().await {
-            if r.status() == 200 {
-                return;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("not ready");
-}
-
 async fn get_value(c: &reqwest::Client, url: &str) -> Value {
     let r = c.get(url).send().await.expect("GET");
     assert_eq!(r.status(), 200, "{url}");
@@ -1151,9 +1113,9 @@ fn sketch_constraints_and_alignment_survive_sigkill() {
     let case = bent_case(&mesh, no_smoothing()).0;
     let rt = tokio::runtime::Runtime::new().unwrap();
     let c = reqwest::Client::new();
-    let (mut child, url) = spawn_binary(&dir);
+    let (mut child, url) = start(deformd(dir.path()));
     let (id, fitted, summary) = rt.block_on(async {
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         let s: Value = c
             .post(format!("{url}/v1/sessions"))
             .json(&json!({"template": "cylinder", "method": "gradient"}))
@@ -1189,9 +1151,9 @@ fn sketch_constraints_and_alignment_survive_sigkill() {
     child.kill().unwrap(); // SIGKILL: no drain, no flush
     child.wait().unwrap();
 
-    let (mut child, url) = spawn_binary(&dir);
+    let (mut child, url) = start(deformd(dir.path()));
     rt.block_on(async {
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         let again = get_value(&c, &format!("{url}/v1/sessions/{id}")).await;
         assert_eq!(again, summary, "the summary survives");
         let m = get_value(&c, &format!("{url}/v1/sessions/{id}/mesh?format=json")).await;

@@ -6,7 +6,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 use common::{spawn_in, TempDir};
@@ -14,20 +14,9 @@ use redb::ReadableTable;
 use serde_json::{json, Value};
 
 mod common;
+use common::binary::{deformd, start, wait_ready};
 
 const TET: &str = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
-
-fn binary(dir: &Path) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_deformd"));
-    for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("DEFORMD_")) {
-        cmd.env_remove(k);
-    }
-    cmd.env("DEFORMD_BIND", "127.0.0.1:0")
-        .env("DEFORMD_DATA_DIR", dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    cmd
-}
 
 /// A store with an uploaded template and two sessions (one on it, one on
 /// the bar), closed cleanly; returns (template id, session ids).
@@ -97,7 +86,7 @@ fn a_damaged_store_stops_the_start_with_exit_3_and_one_line() {
         let dir = TempDir::new(name);
         let file = dir.path().join("deformd.redb");
         std::fs::write(&file, &damaged).unwrap();
-        let out = exit_within(binary(dir.path()), name);
+        let out = exit_within(deformd(dir.path()), name);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(3), "{name}: {err}");
         assert!(out.stdout.is_empty(), "{name}: never listened");
@@ -117,7 +106,7 @@ fn a_damaged_store_stops_the_start_with_exit_3_and_one_line() {
         );
         // Moved aside as the line says, the service starts empty.
         std::fs::rename(&file, dir.path().join("deformd.redb.damaged")).unwrap();
-        let mut child = binary(dir.path()).spawn().unwrap();
+        let mut child = deformd(dir.path()).spawn().unwrap();
         let mut first = String::new();
         BufReader::new(child.stdout.take().unwrap())
             .read_line(&mut first)
@@ -129,32 +118,6 @@ fn a_damaged_store_stops_the_start_with_exit_3_and_one_line() {
         child.kill().unwrap();
         child.wait().unwrap();
     }
-}
-
-fn start(dir: &Path) -> (std::process::Child, String) {
-    let mut child = binary(dir).spawn().unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on http://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .to_string();
-    (child, format!("http://{addr}"))
-}
-
-async fn ready(c: &reqwest::Client, url: &str) {
-    for _ in 0..300 {
-        if let Ok(r) = c.get(format!("{url}/ready")).send().await {
-            if r.status() == 200 {
-                return;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("not ready");
 }
 
 /// SIGTERM, then the whole stderr.
@@ -191,11 +154,11 @@ fn bad_records_are_skipped_with_a_warning_and_the_rest_served() {
         }
         tx.commit().unwrap();
     }
-    let (child, url) = start(dir.path());
+    let (child, url) = start(deformd(dir.path()));
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
         let c = reqwest::Client::new();
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         for id in &ids {
             let r = c
                 .get(format!("{url}/v1/sessions/{id}"))
@@ -238,11 +201,11 @@ fn bad_records_are_skipped_with_a_warning_and_the_rest_served() {
 fn a_store_left_by_a_crash_is_repaired_and_logged() {
     let dir = TempDir::new("store-crash");
     let (_, ids) = filled(dir.path());
-    let (mut child, url) = start(dir.path());
+    let (mut child, url) = start(deformd(dir.path()));
     let rt = tokio::runtime::Runtime::new().unwrap();
     let c = reqwest::Client::new();
     let moved = rt.block_on(async {
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         let r = c
             .put(format!("{url}/v1/sessions/{}/handles?format=json", ids[1]))
             .json(
@@ -258,9 +221,9 @@ fn a_store_left_by_a_crash_is_repaired_and_logged() {
     });
     child.kill().unwrap(); // SIGKILL: the store is not closed
     child.wait().unwrap();
-    let (child, url) = start(dir.path());
+    let (child, url) = start(deformd(dir.path()));
     rt.block_on(async {
-        ready(&c, &url).await;
+        wait_ready(&c, &url).await;
         let v: Value = c
             .get(format!("{url}/v1/sessions/{}", ids[1]))
             .send()

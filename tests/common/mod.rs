@@ -3,6 +3,8 @@
 //! path of the test data in `tests/data`.
 #![allow(dead_code)]
 
+pub mod binary;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
