@@ -5,7 +5,9 @@
 //! moves. Every refusal carries its problem body (and Retry-After where it
 //! is a 503) and changes nothing.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use deformd::session::Tenant;
 
 use serde_json::{json, Value};
 
@@ -58,6 +60,30 @@ async fn until_in_use(app: &TestApp, n: u64) {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     panic!("the CPU pool never had {n} slots in use");
+}
+
+/// Wait until `n` requests wait for a CPU slot.
+async fn until_cpu_waiting(app: &TestApp, n: u64) {
+    for _ in 0..400 {
+        let (_, v) = app.get_json("/debug/cpu").await;
+        if v["waiting"] == n {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    panic!("never {n} requests waiting for the CPU");
+}
+
+/// Wait until `n` changes wait for session `id`.
+async fn until_session_waiting(app: &TestApp, id: &str, n: usize) {
+    let (slot, _) = app.service.session(id, &Tenant(None)).unwrap();
+    for _ in 0..400 {
+        if slot.queue.waiting() == n {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    panic!("never {n} changes waiting for the session");
 }
 
 /// Hold a CPU slot for `ms` in the background; yields the status.
@@ -180,20 +206,17 @@ async fn without_an_idle_session_to_evict_a_new_factorization_waits() {
 async fn a_waiting_move_is_superseded_by_the_next_one() {
     let app = spawn_with(|c| c.cpu.max_inflight = 1).await;
     let id = open(&app, "bar", "laplacian").await;
-    let held = hold(&app, 600);
+    let held = hold(&app, 1500);
     until_in_use(&app, 1).await;
     // m1 takes the session and waits for the CPU; m2 waits for the session.
     let m1 = put_later(&app, &id, top(0.1));
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    until_cpu_waiting(&app, 1).await;
     let m2 = put_later(&app, &id, top(0.2));
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    let t0 = Instant::now();
+    until_session_waiting(&app, &id, 1).await;
     let m3 = put_later(&app, &id, top(0.3));
     let (s2, _, p2) = m2.await.unwrap();
-    assert!(
-        t0.elapsed() < Duration::from_millis(300),
-        "superseded at once"
-    );
+    // Superseded at once: answered while the CPU is still held, m1 unsolved.
+    assert!(!held.is_finished() && !m1.is_finished(), "m2 waited");
     assert_eq!(s2, 409, "{p2}");
     assert_eq!(
         p2["type"].as_str().unwrap().rsplit('/').next(),
@@ -229,12 +252,11 @@ async fn a_request_that_would_wait_too_long_is_refused_at_once() {
     }
     let held = hold(&app, 1500);
     until_in_use(&app, 1).await;
-    let t0 = Instant::now();
     let r = app.put_handles(&id, &top(0.1)).await;
-    let took = t0.elapsed();
+    // Refused without waiting: the slot is still held.
+    assert!(!held.is_finished(), "the refusal waited for the slot");
     assert_eq!(header(&r, "retry-after"), "2");
     problem(r, 503, "busy").await;
-    assert!(took < Duration::from_millis(100), "refused after {took:?}");
     assert_eq!(held.await.unwrap(), 200);
     assert_eq!(app.state(&id).await, before);
     // The load is gone: the same move is served.
@@ -265,12 +287,12 @@ async fn a_full_session_queue_refuses_more_changes() {
             .json(body);
         tokio::spawn(async move { req.send().await.unwrap().status().as_u16() })
     };
-    let held = hold(&app, 800);
+    let held = hold(&app, 1500);
     until_in_use(&app, 1).await;
     let a1 = post(&clear); // takes the session, waits for the CPU
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    until_cpu_waiting(&app, 1).await;
     let a2 = post(&clear); // waits for the session: the queue is full
-    tokio::time::sleep(Duration::from_millis(100)).await;
+    until_session_waiting(&app, &id, 1).await;
     let r = app
         .client
         .post(app.at(&format!("/v1/sessions/{id}/strokes?format=json")))
