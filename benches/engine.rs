@@ -12,6 +12,10 @@
 //!   `energy_clamped`, `max_constraint_err`, `flipped_triangles` and the mesh
 //!   size, so runs (or other implementations measured the same way) can be
 //!   compared by a script.
+//! - `BENCH_POSITIONS_DIR=DIR`: also write the deformed positions of the
+//!   Laplacian solve and of the 10-iteration ARAP solve of every scenario to
+//!   `DIR/<mesh>/deformd_<method>_<scenario>.f64` (raw little-endian f64,
+//!   #V × 3), for scoring by other tools (`benches/compare/`).
 //!
 //! What is timed:
 //! - `precompute_s` = topology + method construction (operators, `LᵀL` or
@@ -248,6 +252,16 @@ fn solve_row(
     Ok((t, sol.positions, sol.iterations))
 }
 
+/// Write `x` as raw little-endian f64 to `dir/<mesh>/deformd_<method>_<scenario>.f64`.
+fn write_positions(dir: &str, mesh: &str, method: &str, scenario: &str, x: &[[f64; 3]]) {
+    let sub = std::path::Path::new(dir).join(mesh);
+    let path = sub.join(format!("deformd_{method}_{scenario}.f64"));
+    let bytes: Vec<u8> = x.iter().flatten().flat_map(|c| c.to_le_bytes()).collect();
+    if let Err(e) = std::fs::create_dir_all(&sub).and_then(|()| std::fs::write(&path, bytes)) {
+        eprintln!("could not write {}: {e}", path.display());
+    }
+}
+
 fn ms(s: f64) -> String {
     if s.is_nan() {
         "-".into()
@@ -265,6 +279,7 @@ fn main() {
     let meshes =
         std::env::var("BENCH_MESHES").unwrap_or_else(|_| "bar,spot,bunny,armadillo".into());
     let jsonl = std::env::var("BENCH_JSONL").ok();
+    let positions_dir = std::env::var("BENCH_POSITIONS_DIR").ok();
     let mut lines: Vec<String> = Vec::new();
 
     println!("engine bench: {reps} repeats, medians in ms; scenario translate (fixed anchors, hard handles)");
@@ -343,6 +358,9 @@ fn main() {
             match solve_row(lap.as_mut(), layout, rest, reps, 1) {
                 Ok((t, x, _)) => {
                     let ec = energy_clamped(mesh, &x);
+                    if let Some(dir) = &positions_dir {
+                        write_positions(dir, name, "laplacian", sname, &x);
+                    }
                     if k == translate {
                         t_lap_solve = t;
                         ec_lap = ec;
@@ -389,6 +407,9 @@ fn main() {
                             match solve_row(arap.as_mut(), layout, rest, reps, it) {
                                 Ok((t, x, iters)) => {
                                     let ec = energy_clamped(mesh, &x);
+                                    if let (Some(dir), 10) = (&positions_dir, it) {
+                                        write_positions(dir, name, "arap", sname, &x);
+                                    }
                                     if k == translate {
                                         if it == 1 {
                                             t1 = t;
