@@ -153,14 +153,9 @@ impl Server {
             .map_or(0, |kb| kb * 1024)
     }
 
-    /// SIGTERM, then wait for the graceful exit.
+    /// SIGTERM, then wait for the graceful exit (Drop's kill then finds
+    /// the child already gone).
     fn stop(mut self) -> BenchResult<()> {
-        let result = self.terminate();
-        std::mem::forget(self);
-        result
-    }
-
-    fn terminate(&mut self) -> BenchResult<()> {
         let pid = self.child.id().to_string();
         Command::new("kill")
             .args(["-TERM", &pid])
